@@ -1,0 +1,18 @@
+//! # handover
+//!
+//! Anticipates a human handing an object to a robot: one Gaussian process per handover
+//! *condition* learned from recorded 6D hand trajectories (Lang, Endo, Dunkley, Hirche,
+//! *Object Handover Prediction using Gaussian Processes clustered with Trajectory
+//! Classification*), an early classifier over a live pose stream, and a rollout of the
+//! nominated condition's GP that predicts the rest of the motion and the final hand pose.
+//!
+//! # Layout
+//! - [`geometry`]: poses, dual quaternions, `d_arc` / `d_mag`, tangent space, rollout step.
+//! - [`dataset`]: training sets (JSON and CSV), validation naming every bad sample, the seeded
+//!   synthetic generator.
+//! - [`gp`]: kernels, Gram matrices, Cholesky with jitter, marginal likelihood, fitting and
+//!   prediction, one GP per condition and output.
+//!
+//! The maths knows nothing of the network; the service modules sit on top of it.
+
+pub mod geometry;
