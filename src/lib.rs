@@ -15,4 +15,5 @@
 //!
 //! The maths knows nothing of the network; the service modules sit on top of it.
 
+pub mod dataset;
 pub mod geometry;
