@@ -15,5 +15,7 @@
 //!
 //! The maths knows nothing of the network; the service modules sit on top of it.
 
+pub mod classify;
 pub mod dataset;
 pub mod geometry;
+pub mod gp;

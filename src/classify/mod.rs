@@ -1,0 +1,363 @@
+//! Early classification of a live pose stream (paper section III; SPEC 6).
+//!
+//! For each sample `x(tau)` and every active condition `n`: the closest pose `c_j` of each
+//! training trajectory ([`search`]), a similarity over those distances ([`similarity`]), the
+//! probabilities `p_n(tau)` (eq. 12), and the four decision rules ([`rules`]). After
+//! nomination only the nominated condition is searched, to keep the phase estimate
+//! `phi = mean_j(idx_j / (T_j - 1))` current for the prediction.
+//!
+//! [`Classifier`] is the immutable, shareable part (built once per model); [`Stream`] is the
+//! small per-stream state. [`Classifier::update`] allocates nothing once a stream has seen its
+//! first sample (the eigen-clip path of the paper similarity on an indefinite Gram matrix
+//! excepted).
+
+pub mod rules;
+pub mod search;
+pub mod similarity;
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::PackedPose;
+use crate::gp::{Hyperparameters, KernelKind};
+pub use rules::{Decision, DecisionOverrides, DecisionParams, Rule, RuleState};
+pub use search::{Closest, TrajectoryIndex};
+pub use similarity::Similarity;
+use similarity::{MahalanobisScratch, mahalanobis, normalise};
+
+/// One condition as the classifier sees it: its training trajectories and its classifier kernel.
+#[derive(Debug, Clone)]
+pub struct ConditionIndex {
+    pub label: String,
+    pub trajectories: Vec<TrajectoryIndex>,
+    pub kernel: KernelKind,
+    pub hyper: Hyperparameters,
+}
+
+impl ConditionIndex {
+    /// Mean training trajectory length in samples.
+    pub fn mean_length(&self) -> f64 {
+        self.trajectories
+            .iter()
+            .map(|t| t.len() as f64)
+            .sum::<f64>()
+            / self.trajectories.len() as f64
+    }
+}
+
+/// The shared, immutable part of classification for one model.
+#[derive(Debug, Clone)]
+pub struct Classifier {
+    conditions: Vec<ConditionIndex>,
+    similarity: Similarity,
+    defaults: DecisionParams,
+    /// Offset of each condition's first trajectory in a stream's flat `closest` array.
+    offsets: Vec<usize>,
+}
+
+/// What one sample produced.
+#[derive(Debug, Clone, Default)]
+pub struct StepOutput {
+    /// Decisions of this sample, in order.
+    pub decisions: Vec<Decision>,
+}
+
+/// Per-stream state: rule state, closest indices (the search hints and the phase), buffers.
+#[derive(Debug, Clone)]
+pub struct Stream {
+    rules: RuleState,
+    closest: Vec<Closest>,
+    probabilities: Vec<f64>,
+    scores: Vec<f64>,
+    distances: Vec<f64>,
+    closest_poses: Vec<PackedPose>,
+    scratch: MahalanobisScratch,
+    last_t: Option<f64>,
+    seen: usize,
+}
+
+impl Stream {
+    /// Probabilities of the last sample (0 for eliminated conditions).
+    pub fn probabilities(&self) -> &[f64] {
+        &self.probabilities
+    }
+
+    pub fn rules(&self) -> &RuleState {
+        &self.rules
+    }
+
+    /// Samples seen (including those after nomination).
+    pub fn step(&self) -> usize {
+        self.seen
+    }
+
+    /// Unnormalised similarity of each condition at the last classified sample (for `paper`,
+    /// `1 / d_M`); 0 for eliminated conditions.
+    pub fn scores(&self) -> &[f64] {
+        &self.scores
+    }
+
+    pub fn nominated(&self) -> Option<usize> {
+        self.rules.nominated()
+    }
+
+    /// Time of the last accepted sample.
+    pub fn last_t(&self) -> Option<f64> {
+        self.last_t
+    }
+
+    #[cfg(test)]
+    fn scratch_ptrs(&self) -> [usize; 4] {
+        [
+            self.distances.as_ptr() as usize,
+            self.closest_poses.as_ptr() as usize,
+            self.probabilities.as_ptr() as usize,
+            self.closest.as_ptr() as usize,
+        ]
+    }
+
+    /// Starts a new trajectory on the same model.
+    pub fn reset(&mut self) {
+        self.rules.reset();
+        self.closest.iter_mut().for_each(|c| {
+            *c = Closest {
+                index: 0,
+                distance: f64::INFINITY,
+            }
+        });
+        self.probabilities.iter_mut().for_each(|p| *p = 0.0);
+        self.last_t = None;
+        self.seen = 0;
+    }
+}
+
+impl Classifier {
+    /// `conditions` must be non-empty, each with at least one trajectory.
+    pub fn new(
+        conditions: Vec<ConditionIndex>,
+        similarity: Similarity,
+        defaults: DecisionParams,
+    ) -> Self {
+        let mut offsets = Vec::with_capacity(conditions.len());
+        let mut total = 0;
+        for c in &conditions {
+            offsets.push(total);
+            total += c.trajectories.len();
+        }
+        Self {
+            conditions,
+            similarity,
+            defaults,
+            offsets,
+        }
+    }
+
+    pub fn conditions(&self) -> &[ConditionIndex] {
+        &self.conditions
+    }
+
+    pub fn similarity(&self) -> Similarity {
+        self.similarity
+    }
+
+    pub fn defaults(&self) -> &DecisionParams {
+        &self.defaults
+    }
+
+    /// Same classifier with another similarity.
+    pub fn with_similarity(mut self, similarity: Similarity) -> Self {
+        self.similarity = similarity;
+        self
+    }
+
+    /// Same classifier with other default decision parameters.
+    pub fn with_defaults(mut self, defaults: DecisionParams) -> Self {
+        self.defaults = defaults;
+        self
+    }
+
+    /// A fresh stream with the given (already validated) decision parameters.
+    pub fn stream(&self, params: DecisionParams) -> Stream {
+        let n = self.conditions.len();
+        let total = self
+            .offsets
+            .last()
+            .map_or(0, |o| o + self.conditions[n - 1].trajectories.len());
+        let max_j = self
+            .conditions
+            .iter()
+            .map(|c| c.trajectories.len())
+            .max()
+            .unwrap_or(0);
+        Stream {
+            rules: RuleState::new(n, params),
+            closest: vec![
+                Closest {
+                    index: 0,
+                    distance: f64::INFINITY
+                };
+                total
+            ],
+            probabilities: vec![0.0; n],
+            scores: vec![0.0; n],
+            distances: Vec::with_capacity(max_j),
+            closest_poses: Vec::with_capacity(max_j),
+            scratch: MahalanobisScratch::default(),
+            last_t: None,
+            seen: 0,
+        }
+    }
+
+    /// Processes one sample: search, similarity, rules. Decisions go to `out` (cleared first).
+    pub fn update(&self, stream: &mut Stream, pose: &PackedPose, t: f64, out: &mut Vec<Decision>) {
+        out.clear();
+        stream.last_t = Some(t);
+        stream.seen += 1;
+        if let Some(n) = stream.rules.nominated() {
+            self.search_condition(stream, n, pose);
+            return;
+        }
+        for n in 0..self.conditions.len() {
+            if stream.rules.active()[n] {
+                self.search_condition(stream, n, pose);
+            }
+        }
+        self.probabilities_into(stream);
+        let Stream {
+            rules,
+            probabilities,
+            ..
+        } = stream;
+        rules.update(probabilities, out);
+    }
+
+    fn search_condition(&self, stream: &mut Stream, n: usize, pose: &PackedPose) {
+        let base = self.offsets[n];
+        for (j, traj) in self.conditions[n].trajectories.iter().enumerate() {
+            let hint = stream.closest[base + j].index;
+            stream.closest[base + j] = traj.closest(pose, hint);
+        }
+    }
+
+    /// Similarity scores of the active conditions, normalised (eq. 12).
+    fn probabilities_into(&self, stream: &mut Stream) {
+        let active = stream.rules.active();
+        let n_cond = self.conditions.len();
+        let mut min_nearest = f64::INFINITY;
+        for n in 0..n_cond {
+            if !active[n] {
+                stream.probabilities[n] = 0.0;
+                continue;
+            }
+            let base = self.offsets[n];
+            let cond = &self.conditions[n];
+            let closest = &stream.closest[base..base + cond.trajectories.len()];
+            let nearest = closest
+                .iter()
+                .map(|c| c.distance)
+                .fold(f64::INFINITY, f64::min);
+            min_nearest = min_nearest.min(nearest);
+            stream.probabilities[n] = match self.similarity {
+                Similarity::Paper => {
+                    stream.distances.clear();
+                    stream.closest_poses.clear();
+                    for (c, traj) in closest.iter().zip(&cond.trajectories) {
+                        stream.distances.push(c.distance);
+                        stream.closest_poses.push(traj.poses()[c.index]);
+                    }
+                    let d_m = mahalanobis(
+                        &stream.distances,
+                        &stream.closest_poses,
+                        cond.kernel,
+                        &cond.hyper,
+                        &mut stream.scratch,
+                    );
+                    inverse(d_m)
+                }
+                Similarity::Nearest => inverse(nearest),
+                // Shifted below by the smallest nearest distance so that exp cannot underflow.
+                Similarity::Softmax { .. } => nearest,
+            };
+        }
+        if let Similarity::Softmax { temperature } = self.similarity {
+            for n in 0..n_cond {
+                if active[n] {
+                    stream.probabilities[n] =
+                        (-(stream.probabilities[n] - min_nearest) / temperature).exp();
+                }
+            }
+        }
+        stream.scores.copy_from_slice(&stream.probabilities);
+        normalise(&mut stream.probabilities, active);
+    }
+
+    /// Phase of condition `n` in this stream: `phi = mean_j(idx_j / (T_j - 1))` (SPEC 6).
+    pub fn phase(&self, stream: &Stream, n: usize) -> f64 {
+        let base = self.offsets[n];
+        let cond = &self.conditions[n];
+        let sum: f64 = cond
+            .trajectories
+            .iter()
+            .enumerate()
+            .map(|(j, t)| stream.closest[base + j].index as f64 / (t.len().max(2) - 1) as f64)
+            .sum();
+        sum / cond.trajectories.len() as f64
+    }
+
+    /// Rollout horizon for condition `n`: `round((1 - phi) * mean_j T_j)` steps.
+    pub fn horizon(&self, stream: &Stream, n: usize) -> usize {
+        ((1.0 - self.phase(stream, n)) * self.conditions[n].mean_length())
+            .round()
+            .max(0.0) as usize
+    }
+
+    /// Closest training pose of trajectory `j` of condition `n` in this stream.
+    pub fn closest(&self, stream: &Stream, n: usize, j: usize) -> Closest {
+        stream.closest[self.offsets[n] + j]
+    }
+}
+
+/// `1 / d` with `d = 0` mapped to `+inf` (normalise gives such ties all the mass).
+fn inverse(d: f64) -> f64 {
+    if d > 0.0 { 1.0 / d } else { f64::INFINITY }
+}
+
+/// A decision as reported to clients: label, rule, step and time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    #[serde(rename = "type")]
+    pub kind: EventKind,
+    pub condition: String,
+    pub rule: Rule,
+    pub step: usize,
+    pub t: f64,
+    /// Phase estimate of the condition at the event (nominations; eliminations report it too).
+    pub phase: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EventKind {
+    Eliminated,
+    Nominated,
+}
+
+impl Classifier {
+    /// Turns a raw decision of `stream`'s last sample into a reportable [`Event`].
+    pub fn event(&self, stream: &Stream, d: &Decision) -> Event {
+        let (kind, condition, rule) = match *d {
+            Decision::Eliminated { condition, rule } => (EventKind::Eliminated, condition, rule),
+            Decision::Nominated { condition, rule } => (EventKind::Nominated, condition, rule),
+        };
+        Event {
+            kind,
+            condition: self.conditions[condition].label.clone(),
+            rule,
+            step: stream.seen,
+            t: stream.last_t.unwrap_or(0.0),
+            phase: self.phase(stream, condition),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;
