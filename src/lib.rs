@@ -17,5 +17,6 @@
 
 pub mod classify;
 pub mod dataset;
+pub mod evaluate;
 pub mod geometry;
 pub mod gp;

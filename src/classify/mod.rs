@@ -52,6 +52,8 @@ pub struct Classifier {
     defaults: DecisionParams,
     /// Offset of each condition's first trajectory in a stream's flat `closest` array.
     offsets: Vec<usize>,
+    /// Offset of each trajectory's first pose in a stream's flat DTW column array.
+    pose_offsets: Vec<usize>,
 }
 
 /// What one sample produced.
@@ -66,6 +68,10 @@ pub struct StepOutput {
 pub struct Stream {
     rules: RuleState,
     closest: Vec<Closest>,
+    /// Per training trajectory: open-end DTW cost `min_k D[k]` (DTW similarity only).
+    accumulated: Vec<f64>,
+    /// Open-end DTW cost columns, one per training trajectory (DTW similarity only).
+    dtw: Vec<f64>,
     probabilities: Vec<f64>,
     scores: Vec<f64>,
     distances: Vec<f64>,
@@ -143,11 +149,18 @@ impl Classifier {
             offsets.push(total);
             total += c.trajectories.len();
         }
+        let mut pose_offsets = Vec::new();
+        let mut poses = 0;
+        for t in conditions.iter().flat_map(|c| &c.trajectories) {
+            pose_offsets.push(poses);
+            poses += t.len();
+        }
         Self {
             conditions,
             similarity,
             defaults,
             offsets,
+            pose_offsets,
         }
     }
 
@@ -197,6 +210,20 @@ impl Classifier {
                 };
                 total
             ],
+            accumulated: vec![0.0; total],
+            dtw: if matches!(self.similarity, Similarity::Dtw { .. }) {
+                vec![
+                    0.0;
+                    self.pose_offsets
+                        .last()
+                        .map_or(0, |o| o + self.conditions[n - 1]
+                            .trajectories
+                            .last()
+                            .map_or(0, |t| t.len()))
+                ]
+            } else {
+                Vec::new()
+            },
             probabilities: vec![0.0; n],
             scores: vec![0.0; n],
             distances: Vec::with_capacity(max_j),
@@ -232,9 +259,20 @@ impl Classifier {
 
     fn search_condition(&self, stream: &mut Stream, n: usize, pose: &PackedPose) {
         let base = self.offsets[n];
+        let dtw =
+            matches!(self.similarity, Similarity::Dtw { .. }) && stream.rules.nominated().is_none();
         for (j, traj) in self.conditions[n].trajectories.iter().enumerate() {
-            let hint = stream.closest[base + j].index;
-            stream.closest[base + j] = traj.closest(pose, hint);
+            if dtw {
+                let start = self.pose_offsets[base + j];
+                let column = &mut stream.dtw[start..start + traj.len()];
+                let (closest, cost) = dtw_step(column, traj.poses(), pose, stream.seen == 1);
+                stream.closest[base + j] = closest;
+                stream.accumulated[base + j] = cost;
+            } else {
+                let hint = stream.closest[base + j].index;
+                let found = traj.closest(pose, hint);
+                stream.closest[base + j] = found;
+            }
         }
     }
 
@@ -251,10 +289,16 @@ impl Classifier {
             let base = self.offsets[n];
             let cond = &self.conditions[n];
             let closest = &stream.closest[base..base + cond.trajectories.len()];
-            let nearest = closest
-                .iter()
-                .map(|c| c.distance)
-                .fold(f64::INFINITY, f64::min);
+            let nearest = match self.similarity {
+                Similarity::Dtw { .. } => {
+                    let acc = &stream.accumulated[base..base + cond.trajectories.len()];
+                    acc.iter().copied().fold(f64::INFINITY, f64::min) / stream.seen as f64
+                }
+                _ => closest
+                    .iter()
+                    .map(|c| c.distance)
+                    .fold(f64::INFINITY, f64::min),
+            };
             min_nearest = min_nearest.min(nearest);
             stream.probabilities[n] = match self.similarity {
                 Similarity::Paper => {
@@ -275,10 +319,12 @@ impl Classifier {
                 }
                 Similarity::Nearest => inverse(nearest),
                 // Shifted below by the smallest nearest distance so that exp cannot underflow.
-                Similarity::Softmax { .. } => nearest,
+                Similarity::Softmax { .. } | Similarity::Dtw { .. } => nearest,
             };
         }
-        if let Similarity::Softmax { temperature } = self.similarity {
+        if let Similarity::Softmax { temperature } | Similarity::Dtw { temperature } =
+            self.similarity
+        {
             for n in 0..n_cond {
                 if active[n] {
                     stream.probabilities[n] =
@@ -314,6 +360,44 @@ impl Classifier {
     pub fn closest(&self, stream: &Stream, n: usize, j: usize) -> Closest {
         stream.closest[self.offsets[n] + j]
     }
+}
+
+/// One column of open-end DTW (Sakoe & Chiba 1978, with a free end): `D[k] = d_k +
+/// min(D'[k], D'[k-1], D[k-1])` where `D'` is the previous sample's column, in place. Returns the
+/// closest pose (first minimum, as brute force) and `min_k D[k]`.
+fn dtw_step(
+    column: &mut [f64],
+    poses: &[PackedPose],
+    pose: &PackedPose,
+    first: bool,
+) -> (Closest, f64) {
+    let mut closest = Closest {
+        index: 0,
+        distance: f64::INFINITY,
+    };
+    let mut best = f64::INFINITY;
+    let mut prev_diag = f64::INFINITY; // D'[k-1]
+    let mut below = f64::INFINITY; // D[k-1]
+    for (k, p) in poses.iter().enumerate() {
+        let d = crate::geometry::d_mag_packed(pose, p);
+        if d < closest.distance {
+            closest = Closest {
+                index: k,
+                distance: d,
+            };
+        }
+        let up = column[k]; // D'[k]
+        let value = if first {
+            if k == 0 { d } else { d + below }
+        } else {
+            d + up.min(prev_diag).min(below)
+        };
+        prev_diag = up;
+        below = value;
+        column[k] = value;
+        best = best.min(value);
+    }
+    (closest, best)
 }
 
 /// `1 / d` with `d = 0` mapped to `+inf` (normalise gives such ties all the mass).
@@ -361,3 +445,23 @@ impl Classifier {
 
 #[cfg(test)]
 mod tests;
+
+impl ConditionIndex {
+    /// Indexes the training trajectories of a validated condition.
+    pub fn from_condition(
+        condition: &crate::dataset::Condition,
+        kernel: KernelKind,
+        hyper: Hyperparameters,
+    ) -> Self {
+        Self {
+            label: condition.label.clone(),
+            trajectories: condition
+                .trajectories
+                .iter()
+                .map(|t| TrajectoryIndex::new(t.poses.iter().map(|p| p.packed()).collect()))
+                .collect(),
+            kernel,
+            hyper,
+        }
+    }
+}

@@ -8,6 +8,10 @@
 //!   single closest training pose.
 //! - [`Similarity::Softmax`]: `p_n ~ exp(-min_j d_j / temperature)`, a softmax over the nearest
 //!   distances.
+//! - [`Similarity::Dtw`]: `p_n ~ exp(-c_n / temperature)` with `c_n` the smallest open-end
+//!   dynamic-time-warping cost per sample of the observed prefix against the condition's
+//!   training trajectories (streaming DTW-1NN; each stream keeps one cost column per training
+//!   pose, so it costs `8 x total training poses` bytes per stream and every pose each sample).
 //!
 //! The Mahalanobis form needs the closest poses' Gram matrix per condition and sample: `K` is
 //! only `J x J` (J = trajectories per condition), so it is factored in place with a small
@@ -27,6 +31,7 @@ pub enum Similarity {
     Paper,
     Nearest,
     Softmax { temperature: f64 },
+    Dtw { temperature: f64 },
 }
 
 impl Similarity {
@@ -35,6 +40,7 @@ impl Similarity {
             Similarity::Paper => "paper",
             Similarity::Nearest => "nearest",
             Similarity::Softmax { .. } => "softmax",
+            Similarity::Dtw { .. } => "dtw",
         }
     }
 }
