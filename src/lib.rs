@@ -12,8 +12,10 @@
 //!   synthetic generator.
 //! - [`gp`]: kernels, Gram matrices, Cholesky with jitter, marginal likelihood, fitting and
 //!   prediction, one GP per condition and output.
+//! - [`cli`]: the `handover` command line, one file per subcommand.
 //!
 //! The maths knows nothing of the network; the service modules sit on top of it.
 
+pub mod cli;
 pub mod dataset;
 pub mod geometry;

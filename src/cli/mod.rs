@@ -1,0 +1,74 @@
+//! The `handover` command line: one subcommand per file, each an `Args` struct (clap derive)
+//! with a `run` method. Add a subcommand by adding its file, a variant of [`Command`] and one
+//! arm in [`Command::run`].
+//!
+//! - `synth` ([`synth`]): writes a seeded synthetic training set.
+
+pub mod output;
+pub mod synth;
+
+use std::ffi::OsString;
+use std::path::PathBuf;
+
+use clap::Parser;
+
+use crate::dataset::ValidationErrors;
+use crate::dataset::synth::SynthError;
+
+/// Early classification and trajectory prediction of human handovers.
+#[derive(Debug, Parser)]
+#[command(name = "handover", version, about, propagate_version = true)]
+pub enum Command {
+    /// Generate a seeded synthetic training set of paper-like handovers (10 conditions
+    /// "grasp-handover", minimum-jerk reaches with human-like variation and sensor noise).
+    Synth(synth::Args),
+}
+
+impl Command {
+    /// Runs the parsed subcommand.
+    pub fn run(self) -> Result<(), CliError> {
+        match self {
+            Command::Synth(args) => args.run(),
+        }
+    }
+}
+
+/// Why a subcommand failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    #[error("cannot write {}: {source}", path.display())]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Synth(#[from] SynthError),
+    #[error(transparent)]
+    Invalid(#[from] ValidationErrors),
+}
+
+impl CliError {
+    /// The process exit code: 2 for bad options (as clap uses), 1 otherwise.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            CliError::Synth(_) => 2,
+            CliError::Write { .. } | CliError::Invalid(_) => 1,
+        }
+    }
+}
+
+/// Parses the process arguments and runs the subcommand. Bad arguments and `--help` exit the
+/// process from clap, as usual.
+pub fn run() -> Result<(), CliError> {
+    Command::parse().run()
+}
+
+/// Parses the given arguments (the first is the program name) and runs the subcommand.
+pub fn run_from<I, T>(args: I) -> Result<(), CliError>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    Command::parse_from(args).run()
+}
