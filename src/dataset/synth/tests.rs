@@ -1,1 +1,229 @@
+use super::*;
+use crate::dataset::TrainingSet;
+use crate::geometry::{Pose, d_arc, d_mag};
 
+fn small() -> SynthOptions {
+    SynthOptions {
+        seed: 7,
+        conditions: 10,
+        trajectories: 8,
+        rate_hz: 240.0,
+    }
+}
+
+fn final_poses(set: &TrainingSet) -> Vec<Vec<Pose>> {
+    set.conditions
+        .iter()
+        .map(|c| {
+            c.trajectories
+                .iter()
+                .map(|t| t.poses[t.len() - 1])
+                .collect()
+        })
+        .collect()
+}
+
+fn first_poses(set: &TrainingSet) -> Vec<Vec<Pose>> {
+    set.conditions
+        .iter()
+        .map(|c| c.trajectories.iter().map(|t| t.poses[0]).collect())
+        .collect()
+}
+
+fn mean_distance(a: &[Pose], b: &[Pose], same: bool) -> f64 {
+    let mut sum = 0.0;
+    let mut n = 0;
+    for (i, x) in a.iter().enumerate() {
+        for (j, y) in b.iter().enumerate() {
+            if same && i == j {
+                continue;
+            }
+            sum += d_mag(x, y);
+            n += 1;
+        }
+    }
+    sum / n as f64
+}
+
+/// Leave-one-out 1-nearest-neighbour accuracy on one pose per trajectory.
+fn one_nn_accuracy(poses: &[Vec<Pose>]) -> f64 {
+    let mut right = 0usize;
+    let mut total = 0;
+    for (c, group) in poses.iter().enumerate() {
+        for (j, x) in group.iter().enumerate() {
+            let mut best = (f64::INFINITY, usize::MAX);
+            for (c2, group2) in poses.iter().enumerate() {
+                for (j2, y) in group2.iter().enumerate() {
+                    if c2 == c && j2 == j {
+                        continue;
+                    }
+                    let d = d_mag(x, y);
+                    if d < best.0 {
+                        best = (d, c2);
+                    }
+                }
+            }
+            right += usize::from(best.1 == c);
+            total += 1;
+        }
+    }
+    right as f64 / total as f64
+}
+
+#[test]
+fn the_same_seed_gives_byte_identical_output_and_another_seed_does_not() {
+    let a = serde_json::to_vec(&generate(&small())).unwrap();
+    let b = serde_json::to_vec(&generate(&small())).unwrap();
+    assert_eq!(a, b);
+    let other = SynthOptions { seed: 8, ..small() };
+    assert_ne!(a, serde_json::to_vec(&generate(&other)).unwrap());
+}
+
+#[test]
+fn the_default_set_has_ten_labelled_conditions_of_twenty_trajectories_at_240_hz() {
+    let options = SynthOptions::default();
+    assert_eq!(options.check(), Ok(()));
+    let doc = generate(&options);
+    let labels: Vec<&str> = doc.conditions.iter().map(|c| c.label.as_str()).collect();
+    assert_eq!(labels, LABELS);
+    for condition in &doc.conditions {
+        assert_eq!(condition.trajectories.len(), 20);
+        for trajectory in &condition.trajectories {
+            let n = trajectory.samples.len();
+            assert!((404..=468).contains(&n), "{n} samples");
+        }
+    }
+    let set = TrainingSet::from_doc(doc).unwrap();
+    for condition in set.summary().conditions {
+        approx::assert_relative_eq!(condition.median_rate_hz, 240.0, max_relative = 1e-9);
+    }
+}
+
+#[test]
+fn generated_sets_pass_validation_for_every_condition_count_and_rate() {
+    for conditions in [1, 3, 10] {
+        for rate_hz in [100.0, 240.0] {
+            let options = SynthOptions {
+                seed: 1,
+                conditions,
+                trajectories: 2,
+                rate_hz,
+            };
+            let set = TrainingSet::from_doc(generate(&options)).unwrap();
+            assert_eq!(set.conditions.len(), conditions);
+            let summary = set.summary();
+            approx::assert_relative_eq!(
+                summary.conditions[0].median_rate_hz,
+                rate_hz,
+                max_relative = 1e-9
+            );
+        }
+    }
+}
+
+#[test]
+fn generated_orientations_are_unit_quaternions() {
+    let doc = generate(&small());
+    for sample in doc
+        .conditions
+        .iter()
+        .flat_map(|c| &c.trajectories)
+        .flat_map(|t| &t.samples)
+    {
+        let norm = sample.orientation.iter().map(|v| v * v).sum::<f64>().sqrt();
+        approx::assert_abs_diff_eq!(norm, 1.0, epsilon = 1e-12);
+    }
+}
+
+#[test]
+fn final_poses_of_different_conditions_are_far_apart_compared_with_their_spread() {
+    let set = TrainingSet::from_doc(generate(&small())).unwrap();
+    let finals = final_poses(&set);
+    let within = finals
+        .iter()
+        .map(|f| mean_distance(f, f, true))
+        .fold(0.0, f64::max);
+    let mut between = f64::INFINITY;
+    for a in 0..finals.len() {
+        for b in a + 1..finals.len() {
+            between = between.min(mean_distance(&finals[a], &finals[b], false));
+        }
+    }
+    assert!(
+        between > 2.0 * within,
+        "closest conditions {between:.3} apart, widest spread {within:.3}"
+    );
+    assert!(one_nn_accuracy(&finals) > 0.95);
+}
+
+#[test]
+fn start_poses_of_different_conditions_overlap() {
+    let options = SynthOptions {
+        trajectories: 20,
+        ..small()
+    };
+    let set = TrainingSet::from_doc(generate(&options)).unwrap();
+    let accuracy = one_nn_accuracy(&first_poses(&set));
+    assert!(
+        accuracy < 0.4,
+        "first-pose 1-NN is right {accuracy:.2} of the time"
+    );
+}
+
+#[test]
+fn a_reach_starts_and_ends_at_rest_and_is_monotone_in_minimum_jerk_time() {
+    approx::assert_abs_diff_eq!(minimum_jerk(0.0), 0.0);
+    approx::assert_abs_diff_eq!(minimum_jerk(1.0), 1.0);
+    approx::assert_abs_diff_eq!(minimum_jerk(0.5), 0.5);
+    let mut last = 0.0;
+    for k in 1..=100 {
+        let s = minimum_jerk(f64::from(k) / 100.0);
+        assert!(s >= last);
+        last = s;
+    }
+}
+
+#[test]
+fn no_nominal_reach_rotates_near_half_a_turn() {
+    // slerp's shortest path flips direction near 180 degrees; keep well away from it.
+    for label in LABELS {
+        let shape = nominal(label);
+        let angle = 2.0 * d_arc(&shape.start_orientation, &shape.final_orientation);
+        assert!(angle.to_degrees() < 140.0, "{label}: {angle}");
+    }
+}
+
+#[test]
+fn options_that_cannot_give_a_valid_set_are_rejected() {
+    let base = SynthOptions::default();
+    for (options, want) in [
+        (
+            SynthOptions {
+                conditions: 0,
+                ..base.clone()
+            },
+            SynthError::Conditions(0),
+        ),
+        (
+            SynthOptions {
+                conditions: 11,
+                ..base.clone()
+            },
+            SynthError::Conditions(11),
+        ),
+        (
+            SynthOptions {
+                trajectories: 1,
+                ..base.clone()
+            },
+            SynthError::Trajectories(1),
+        ),
+    ] {
+        assert_eq!(options.check(), Err(want));
+    }
+    let bad_rate = SynthOptions {
+        rate_hz: 0.0,
+        ..base
+    };
+    assert!(matches!(bad_rate.check(), Err(SynthError::Rate(_))));
+}
