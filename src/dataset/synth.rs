@@ -28,8 +28,11 @@
 //! - **Rotation** `q = slerp(q0, q1, s((tau - lag) / (1 - lag)))`, lagging the translation by
 //!   `lag` in [`ROTATION_LAG`] of the duration.
 //! - **Duration**: 404-468 samples (uniform) at the rate, `t_k = k / rate`.
-//! - **Sensor noise** per sample: [`NOISE_M`] per axis on position, [`NOISE_DEG`] per axis on
-//!   orientation (body frame).
+//! - **Sensor noise**: [`NOISE_M`] per axis on position, [`NOISE_DEG`] per axis on orientation
+//!   (body frame), each a first-order autoregressive process with correlation time
+//!   [`NOISE_CORRELATION_S`]. Trackers filter internally and their error drifts slowly; white
+//!   noise of 1 mm at 240 Hz would put ~0.3 m/s of noise on the finite-difference velocity
+//!   targets (SPEC 4), more than the reach's peak speed.
 //!
 //! The same options (seed included) give byte-identical output.
 
@@ -68,6 +71,9 @@ pub const ROTATION_LAG: (f64, f64) = (0.02, 0.10);
 pub const NOISE_M: f64 = 0.001;
 /// Per-axis standard deviation of the orientation noise, degrees.
 pub const NOISE_DEG: f64 = 0.5;
+/// Correlation time of the sensor noise, seconds: `n_k = a n_k-1 + sqrt(1 - a^2) sigma e_k`
+/// with `a = exp(-dt / NOISE_CORRELATION_S)`, started from its stationary distribution.
+pub const NOISE_CORRELATION_S: f64 = 0.1;
 
 /// Options of [`generate`].
 #[derive(Debug, Clone, PartialEq)]
@@ -297,33 +303,72 @@ fn gauss_rotation(rng: &mut StdRng, sigma_deg: f64) -> UnitQuaternion<f64> {
     UnitQuaternion::from_scaled_axis(gauss_vector(rng, sigma_deg.to_radians()))
 }
 
-fn trajectory(shape: &Nominal, rate: f64, rng: &mut StdRng) -> Vec<SampleDoc> {
-    let n = rng.random_range(SAMPLES_RANGE.0..=SAMPLES_RANGE.1);
-    let p0 = shape.start_position + gauss_vector(rng, START_SCATTER_M);
-    let q0 = shape.start_orientation * gauss_rotation(rng, START_SCATTER_DEG);
-    let p1 = shape.final_position + gauss_vector(rng, FINAL_SCATTER_M);
-    let q1 = shape.final_orientation * gauss_rotation(rng, FINAL_SCATTER_DEG);
-    let via = shape.via + gauss_vector(rng, VIA_SCATTER_M);
-    let lag = rng.random_range(ROTATION_LAG.0..ROTATION_LAG.1);
+/// One noise-free reach, drawn from a condition's [`Nominal`] shape.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Reach {
+    pub samples: usize,
+    pub p0: Vector3<f64>,
+    pub q0: UnitQuaternion<f64>,
+    pub p1: Vector3<f64>,
+    pub q1: UnitQuaternion<f64>,
+    pub via: Vector3<f64>,
+    pub lag: f64,
+}
 
-    let last = (n - 1) as f64;
-    (0..n)
-        .map(|k| {
-            let tau = k as f64 / last;
-            let s = minimum_jerk(tau);
-            let s_rot = minimum_jerk((tau - lag) / (1.0 - lag));
-            let position = p0 + (p1 - p0) * s + via * (4.0 * s * (1.0 - s));
-            let orientation = q0.try_slerp(&q1, s_rot, 1e-9).unwrap_or(q1);
-            let position = position + gauss_vector(rng, NOISE_M);
-            let orientation = orientation * gauss_rotation(rng, NOISE_DEG);
-            let q = orientation.quaternion();
-            SampleDoc {
-                t: k as f64 / rate,
-                position: position.into(),
-                orientation: [q.w, q.i, q.j, q.k],
-            }
-        })
-        .collect()
+impl Reach {
+    /// Draws the human-like variation of one repetition.
+    pub(crate) fn draw(shape: &Nominal, rng: &mut StdRng) -> Self {
+        Self {
+            samples: rng.random_range(SAMPLES_RANGE.0..=SAMPLES_RANGE.1),
+            p0: shape.start_position + gauss_vector(rng, START_SCATTER_M),
+            q0: shape.start_orientation * gauss_rotation(rng, START_SCATTER_DEG),
+            p1: shape.final_position + gauss_vector(rng, FINAL_SCATTER_M),
+            q1: shape.final_orientation * gauss_rotation(rng, FINAL_SCATTER_DEG),
+            via: shape.via + gauss_vector(rng, VIA_SCATTER_M),
+            lag: rng.random_range(ROTATION_LAG.0..ROTATION_LAG.1),
+        }
+    }
+
+    /// The noise-free pose at normalised time `tau` in `[0, 1]`.
+    pub(crate) fn pose_at(&self, tau: f64) -> (Vector3<f64>, UnitQuaternion<f64>) {
+        let s = minimum_jerk(tau);
+        let s_rot = minimum_jerk((tau - self.lag) / (1.0 - self.lag));
+        let position = self.p0 + (self.p1 - self.p0) * s + self.via * (4.0 * s * (1.0 - s));
+        let orientation = self.q0.try_slerp(&self.q1, s_rot, 1e-9).unwrap_or(self.q1);
+        (position, orientation)
+    }
+
+    /// The reach sampled at `rate` Hz with sensor noise.
+    pub(crate) fn sample(&self, rate: f64, rng: &mut StdRng) -> Vec<SampleDoc> {
+        // AR(1) sensor noise, the same physical process at any rate.
+        let a = (-1.0 / (rate * NOISE_CORRELATION_S)).exp();
+        let innovation = (1.0 - a * a).sqrt();
+        let mut noise_p = gauss_vector(rng, NOISE_M);
+        let mut noise_r = gauss_vector(rng, NOISE_DEG.to_radians());
+
+        let last = (self.samples - 1) as f64;
+        (0..self.samples)
+            .map(|k| {
+                if k > 0 {
+                    noise_p = noise_p * a + gauss_vector(rng, innovation * NOISE_M);
+                    noise_r = noise_r * a + gauss_vector(rng, innovation * NOISE_DEG.to_radians());
+                }
+                let (position, orientation) = self.pose_at(k as f64 / last);
+                let position = position + noise_p;
+                let orientation = orientation * UnitQuaternion::from_scaled_axis(noise_r);
+                let q = orientation.quaternion();
+                SampleDoc {
+                    t: k as f64 / rate,
+                    position: position.into(),
+                    orientation: [q.w, q.i, q.j, q.k],
+                }
+            })
+            .collect()
+    }
+}
+
+fn trajectory(shape: &Nominal, rate: f64, rng: &mut StdRng) -> Vec<SampleDoc> {
+    Reach::draw(shape, rng).sample(rate, rng)
 }
 
 #[cfg(test)]

@@ -583,3 +583,24 @@ fn a_missing_file_is_an_io_error_naming_the_path() {
     assert!(matches!(err, LoadError::Io { .. }));
     assert!(err.to_string().contains("/nonexistent/set.json"));
 }
+
+#[test]
+fn a_nan_cell_in_csv_is_a_validation_issue_naming_its_line() {
+    let text = "condition,trajectory,t,x,y,z,qw,qx,qy,qz\n\
+                u,a,0,0,0,0,1,0,0,0\n\
+                u,a,1,NaN,0,0,1,0,0,0\n\
+                u,a,2,0,0,0,1,0,0,0\n\
+                u,b,0,0,0,0,1,0,0,0\n\
+                u,b,1,0,0,0,1,0,0,0\n\
+                u,b,2,0,0,0,1,0,0,0\n";
+    let errors = parse_csv(text.as_bytes())
+        .unwrap()
+        .validate(&Limits::default())
+        .unwrap_err();
+    assert_eq!(errors.issues.len(), 1);
+    assert_eq!(errors.issues[0].line, Some(3));
+    assert_eq!(
+        errors.issues[0].pointer,
+        "/conditions/0/trajectories/0/samples/1/position/0"
+    );
+}

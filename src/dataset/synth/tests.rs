@@ -227,3 +227,24 @@ fn options_that_cannot_give_a_valid_set_are_rejected() {
     };
     assert!(matches!(bad_rate.check(), Err(SynthError::Rate(_))));
 }
+
+#[test]
+fn sensor_noise_has_the_stated_size_and_drifts_slowly() {
+    let mut rng = StdRng::seed_from_u64(5);
+    let reach = Reach::draw(&nominal("b-l"), &mut rng);
+    let samples = reach.sample(240.0, &mut rng);
+    let last = (samples.len() - 1) as f64;
+    let residuals: Vec<Vector3<f64>> = samples
+        .iter()
+        .enumerate()
+        .map(|(k, s)| Vector3::from(s.position) - reach.pose_at(k as f64 / last).0)
+        .collect();
+    let rms = |v: &[Vector3<f64>]| {
+        (v.iter().map(|r| r.norm_squared()).sum::<f64>() / (3 * v.len()) as f64).sqrt()
+    };
+    let per_axis = rms(&residuals);
+    assert!((0.0005..0.002).contains(&per_axis), "{per_axis}");
+    let steps: Vec<Vector3<f64>> = residuals.windows(2).map(|w| w[1] - w[0]).collect();
+    let per_step = rms(&steps);
+    assert!(per_step < 0.4 * per_axis, "{per_step} vs {per_axis}");
+}
