@@ -19,8 +19,11 @@ use crate::dataset::synth::SynthError;
 #[derive(Debug, Parser)]
 #[command(name = "handover", version, about, propagate_version = true)]
 pub enum Command {
-    /// Generate a seeded synthetic training set of paper-like handovers (10 conditions
-    /// "grasp-handover", minimum-jerk reaches with human-like variation and sensor noise).
+    /// Generate a seeded synthetic training set of paper-like handovers.
+    ///
+    /// One condition per grasp and handover orientation ("b-l": bottom grasp, handed over to
+    /// the left), each trajectory a minimum-jerk reach with human-like variation and sensor
+    /// noise. The file validates like any upload.
     Synth(synth::Args),
 }
 

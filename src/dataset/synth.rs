@@ -9,6 +9,23 @@
 //! a top grasp below it (no `u`), a grasp from above ends palm down (`d`, `l`), a reversed grasp
 //! with the forearm pronated (`u`, `d`).
 //!
+//! | label | final roll, pitch (deg) | final shift from [`HANDOVER_POINT`] (x, y, z cm) |
+//! |---|---|---|
+//! | b-r | 65, -10 | 0, -10, -2 |
+//! | b-u | 0, -40 | 0, 0, 5 |
+//! | b-l | -65, -10 | 0, 10, -2 |
+//! | t-r | 65, 25 | 0, -10, 2 |
+//! | t-d | 0, 65 | 2, 0, -6 |
+//! | t-l | -65, 25 | 0, 10, 2 |
+//! | a-d | 0, 95 | -1, 0, -3 |
+//! | a-l | -65, 55 | -3, 10, 5 |
+//! | r-u | 85, -30 | 2, 0, 7 |
+//! | r-d | 85, 40 | 4, 0, -8 |
+//!
+//! Conditions sharing a grasp share their (nearly identical) start. At the end every pair is at
+//! least 24 degrees apart in orientation and 0.3 apart in `d_mag` (t-r / r-d: 25 degrees and
+//! 15 cm; b-r / t-r: 35 degrees and 4 cm), against a scatter of 3 degrees and 1.5 cm per axis.
+//!
 //! # Model of one trajectory
 //! World frame: `x` forward from the giver towards the receiver, `y` to the giver's left, `z` up,
 //! metres; the giver's right hand moves.

@@ -248,3 +248,48 @@ fn sensor_noise_has_the_stated_size_and_drifts_slowly() {
     let per_step = rms(&steps);
     assert!(per_step < 0.4 * per_axis, "{per_step} vs {per_axis}");
 }
+
+#[test]
+fn the_documented_table_matches_the_nominal_final_poses() {
+    let table = [
+        ("b-r", 65.0, -10.0, [0.0, -10.0, -2.0]),
+        ("b-u", 0.0, -40.0, [0.0, 0.0, 5.0]),
+        ("b-l", -65.0, -10.0, [0.0, 10.0, -2.0]),
+        ("t-r", 65.0, 25.0, [0.0, -10.0, 2.0]),
+        ("t-d", 0.0, 65.0, [2.0, 0.0, -6.0]),
+        ("t-l", -65.0, 25.0, [0.0, 10.0, 2.0]),
+        ("a-d", 0.0, 95.0, [-1.0, 0.0, -3.0]),
+        ("a-l", -65.0, 55.0, [-3.0, 10.0, 5.0]),
+        ("r-u", 85.0, -30.0, [2.0, 0.0, 7.0]),
+        ("r-d", 85.0, 40.0, [4.0, 0.0, -8.0]),
+    ];
+    for (label, roll, pitch, shift_cm) in table {
+        let shape = nominal(label);
+        let want = rpy_deg(roll, pitch, 0.0);
+        assert!(d_arc(&shape.final_orientation, &want) < 1e-9, "{label}");
+        let shift = shape.final_position - Vector3::from(HANDOVER_POINT);
+        for k in 0..3 {
+            approx::assert_abs_diff_eq!(shift[k] * 100.0, shift_cm[k], epsilon = 1e-9);
+        }
+    }
+}
+
+#[test]
+fn every_pair_of_conditions_ends_at_least_24_degrees_and_0_3_in_d_mag_apart() {
+    for (i, a) in LABELS.iter().enumerate() {
+        for b in &LABELS[i + 1..] {
+            let (na, nb) = (nominal(a), nominal(b));
+            let angle = 2.0 * d_arc(&na.final_orientation, &nb.final_orientation);
+            assert!(angle.to_degrees() > 24.0, "{a} {b}: {angle}");
+            let pa = Pose {
+                position: na.final_position,
+                orientation: na.final_orientation,
+            };
+            let pb = Pose {
+                position: nb.final_position,
+                orientation: nb.final_orientation,
+            };
+            assert!(d_mag(&pa, &pb) > 0.3, "{a} {b}");
+        }
+    }
+}
