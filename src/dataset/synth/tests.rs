@@ -293,3 +293,46 @@ fn every_pair_of_conditions_ends_at_least_24_degrees_and_0_3_in_d_mag_apart() {
         }
     }
 }
+
+/// Leave-one-out: the condition holding the pose closest (any time step) to the pose observed
+/// after fraction `f` of each trajectory.
+fn closest_pose_accuracy(set: &TrainingSet, f: f64) -> f64 {
+    let mut right = 0usize;
+    let mut total = 0usize;
+    for (c, condition) in set.conditions.iter().enumerate() {
+        for (j, trajectory) in condition.trajectories.iter().enumerate() {
+            let k = ((f * trajectory.len() as f64).ceil() as usize).clamp(1, trajectory.len()) - 1;
+            let x = &trajectory.poses[k];
+            let mut best = (f64::INFINITY, usize::MAX);
+            for (c2, other) in set.conditions.iter().enumerate() {
+                for (j2, t2) in other.trajectories.iter().enumerate() {
+                    if (c2, j2) == (c, j) {
+                        continue;
+                    }
+                    for y in &t2.poses {
+                        let d = d_mag(x, y);
+                        if d < best.0 {
+                            best = (d, c2);
+                        }
+                    }
+                }
+            }
+            right += usize::from(best.1 == c);
+            total += 1;
+        }
+    }
+    right as f64 / total as f64
+}
+
+#[test]
+fn the_condition_becomes_clear_only_as_the_reach_unfolds() {
+    let set = TrainingSet::from_doc(generate(&small())).unwrap();
+    let accuracy: Vec<f64> = [0.0, 0.2, 0.4, 0.6, 1.0]
+        .iter()
+        .map(|&f| closest_pose_accuracy(&set, f))
+        .collect();
+    // Seed 7 measured: 0.19, 0.16, 0.71, 0.99, 1.00 (chance 0.10).
+    assert!(accuracy[0] < 0.4, "{accuracy:?}");
+    assert!(accuracy[2] > accuracy[0] + 0.2, "{accuracy:?}");
+    assert!(accuracy[4] > 0.9, "{accuracy:?}");
+}
