@@ -51,11 +51,16 @@ pub enum LoadError {
         #[source]
         source: io::Error,
     },
-    /// Malformed JSON, or JSON that is not a training set.
-    #[error("invalid JSON at line {line}, column {column}: {message}")]
+    /// Malformed JSON, or JSON that is not a training set. `pointer` is the RFC 6901 pointer of
+    /// the value being read when it failed (empty for the document itself).
+    #[error(
+        "invalid JSON at line {line}, column {column}{}: {message}",
+        json_place(pointer)
+    )]
     Json {
         line: usize,
         column: usize,
+        pointer: String,
         message: String,
     },
     /// Malformed CSV: the 1-based line and, where known, the column.
@@ -70,6 +75,14 @@ pub enum LoadError {
     Invalid(#[from] ValidationErrors),
 }
 
+fn json_place(pointer: &str) -> String {
+    if pointer.is_empty() {
+        String::new()
+    } else {
+        format!(" ({pointer})")
+    }
+}
+
 fn csv_place(line: Option<u64>, column: Option<&str>) -> String {
     match (line, column) {
         (Some(l), Some(c)) => format!(" at line {l}, column {c}"),
@@ -79,18 +92,45 @@ fn csv_place(line: Option<u64>, column: Option<&str>) -> String {
     }
 }
 
-/// Parses the JSON form. Errors carry serde_json's line and column.
+/// Parses the JSON form. Errors carry serde_json's line and column and the JSON pointer of the
+/// value being read (e.g. `/conditions/0/trajectories/2/samples/5/t` for a string where a
+/// number belongs).
 pub fn parse_json(bytes: &[u8]) -> Result<TrainingSetDoc, LoadError> {
-    serde_json::from_slice(bytes).map_err(|e| {
-        let full = e.to_string();
-        let suffix = format!(" at line {} column {}", e.line(), e.column());
-        let message = full.strip_suffix(&suffix).unwrap_or(&full).to_owned();
-        LoadError::Json {
-            line: e.line(),
-            column: e.column(),
-            message,
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    let doc = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let pointer = json_pointer(e.path());
+        json_error(e.into_inner(), pointer)
+    })?;
+    de.end().map_err(|e| json_error(e, String::new()))?;
+    Ok(doc)
+}
+
+fn json_error(e: serde_json::Error, pointer: String) -> LoadError {
+    let full = e.to_string();
+    let suffix = format!(" at line {} column {}", e.line(), e.column());
+    let message = full.strip_suffix(&suffix).unwrap_or(&full).to_owned();
+    LoadError::Json {
+        line: e.line(),
+        column: e.column(),
+        pointer,
+        message,
+    }
+}
+
+/// RFC 6901 pointer of a serde path (`~` and `/` in keys escaped as `~0` and `~1`).
+fn json_pointer(path: &serde_path_to_error::Path) -> String {
+    use serde_path_to_error::Segment;
+    let mut pointer = String::new();
+    for segment in path.iter() {
+        pointer.push('/');
+        match segment {
+            Segment::Seq { index } => pointer.push_str(&index.to_string()),
+            Segment::Map { key } => pointer.push_str(&key.replace('~', "~0").replace('/', "~1")),
+            Segment::Enum { variant } => pointer.push_str(variant),
+            Segment::Unknown => pointer.push('?'),
         }
-    })
+    }
+    pointer
 }
 
 /// Parses and validates bytes of the given format.

@@ -389,9 +389,40 @@ fn dedup_keeps_samples_that_differ_only_in_orientation() {
 fn malformed_json_is_reported_with_line_and_column() {
     let err = parse_json(b"{\"conditions\": [\n  {\"label\": 3}]}").unwrap_err();
     match err {
-        LoadError::Json { line, column, .. } => assert_eq!((line, column), (2, 13)),
+        LoadError::Json {
+            line,
+            column,
+            pointer,
+            ..
+        } => {
+            assert_eq!((line, column), (2, 13));
+            assert_eq!(pointer, "/conditions/0/label");
+        }
         other => panic!("{other}"),
     }
+}
+
+#[test]
+fn a_sample_of_the_wrong_shape_in_json_is_reported_with_its_pointer() {
+    let text = br#"{"conditions": [{"label": "a", "trajectories": [{"samples": [
+        {"t": 0, "position": [0, 0, 0], "orientation": [1, 0, 0, 0]},
+        {"t": "soon", "position": [0, 0], "orientation": [1, 0, 0, 0]}]}]}]}"#;
+    let err = parse_json(text).unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("(/conditions/0/trajectories/0/samples/1/t)"),
+        "{err}"
+    );
+}
+
+#[test]
+fn trailing_characters_after_the_json_document_are_an_error() {
+    let mut bytes = serde_json::to_vec(&good()).unwrap();
+    bytes.extend_from_slice(b" x");
+    assert!(matches!(
+        parse_json(&bytes),
+        Err(LoadError::Json { line: 1, .. })
+    ));
 }
 
 #[test]
