@@ -181,3 +181,49 @@ fn synth_help_explains_every_flag() {
     }
     assert!(help.contains("b-r"));
 }
+
+#[test]
+fn validate_prints_the_summary_of_a_good_file_and_every_issue_of_a_bad_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let good = tmp.path().join("good.csv");
+    let ok = handover()
+        .args([
+            "synth",
+            "--seed",
+            "2",
+            "--conditions",
+            "2",
+            "--trajectories",
+            "2",
+        ])
+        .arg("--out")
+        .arg(&good)
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let output = handover()
+        .arg("validate")
+        .arg(&good)
+        .arg("--dedup")
+        .output()
+        .unwrap();
+    assert!(output.status.success());
+    let summary: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(summary["conditions"][1]["label"], "b-u");
+    assert_eq!(summary["dedup_dropped"], 0);
+
+    let bad = tmp.path().join("bad.csv");
+    std::fs::write(
+        &bad,
+        "condition,trajectory,t,x,y,z,qw,qx,qy,qz\n\
+         u,a,0,0,0,0,1,0,0,0\n\
+         u,a,0,0,0,0,2,0,0,0\n",
+    )
+    .unwrap();
+    let output = handover().arg("validate").arg(&bad).output().unwrap();
+    assert_eq!(output.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    for want in ["4 issues", "line 2", "line 3"] {
+        assert!(stderr.contains(want), "{want} missing from:\n{stderr}");
+    }
+}

@@ -3,17 +3,19 @@
 //! arm in [`Command::run`].
 //!
 //! - `synth` ([`synth`]): writes a seeded synthetic training set.
+//! - `validate` ([`validate`]): checks a training set file and prints its summary.
 
 pub mod output;
 pub mod synth;
+pub mod validate;
 
 use std::ffi::OsString;
 use std::path::PathBuf;
 
 use clap::Parser;
 
-use crate::dataset::ValidationErrors;
 use crate::dataset::synth::SynthError;
+use crate::dataset::{LoadError, ValidationErrors};
 
 /// Early classification and trajectory prediction of human handovers.
 #[derive(Debug, Parser)]
@@ -25,6 +27,10 @@ pub enum Command {
     /// the left), each trajectory a minimum-jerk reach with human-like variation and sensor
     /// noise. The file validates like any upload.
     Synth(synth::Args),
+    /// Check a training set file (JSON or CSV) and print its summary as JSON.
+    ///
+    /// Every problem is reported at once, each with its JSON pointer (and line, for CSV).
+    Validate(validate::Args),
 }
 
 impl Command {
@@ -32,6 +38,7 @@ impl Command {
     pub fn run(self) -> Result<(), CliError> {
         match self {
             Command::Synth(args) => args.run(),
+            Command::Validate(args) => args.run(),
         }
     }
 }
@@ -45,8 +52,15 @@ pub enum CliError {
         #[source]
         source: std::io::Error,
     },
+    #[error("cannot write to standard output: {source}")]
+    Output {
+        #[source]
+        source: std::io::Error,
+    },
     #[error(transparent)]
     Synth(#[from] SynthError),
+    #[error(transparent)]
+    Load(#[from] LoadError),
     #[error(transparent)]
     Invalid(#[from] ValidationErrors),
 }
@@ -56,7 +70,10 @@ impl CliError {
     pub fn exit_code(&self) -> u8 {
         match self {
             CliError::Synth(_) => 2,
-            CliError::Write { .. } | CliError::Invalid(_) => 1,
+            CliError::Write { .. }
+            | CliError::Output { .. }
+            | CliError::Load(_)
+            | CliError::Invalid(_) => 1,
         }
     }
 }
