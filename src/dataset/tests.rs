@@ -635,3 +635,123 @@ fn a_nan_cell_in_csv_is_a_validation_issue_naming_its_line() {
         "/conditions/0/trajectories/0/samples/1/position/0"
     );
 }
+
+// ---- properties ----
+
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn arb_number() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            8 => -2.0..2.0f64,
+            1 => Just(f64::NAN),
+            1 => Just(0.0),
+        ]
+    }
+
+    fn arb_sample() -> impl Strategy<Value = SampleDoc> {
+        (
+            arb_number(),
+            [arb_number(), arb_number(), arb_number()],
+            [arb_number(), arb_number(), arb_number(), arb_number()],
+        )
+            .prop_map(|(t, position, orientation)| SampleDoc {
+                t,
+                position,
+                orientation,
+            })
+    }
+
+    fn arb_doc() -> impl Strategy<Value = TrainingSetDoc> {
+        let trajectory = (
+            prop::option::of("[a-c]{0,2}"),
+            prop::collection::vec(arb_sample(), 0..5),
+        )
+            .prop_map(|(id, samples)| TrajectoryDoc { id, samples });
+        let condition = ("[a-c]{0,2}", prop::collection::vec(trajectory, 0..4)).prop_map(
+            |(label, trajectories)| ConditionDoc {
+                label,
+                trajectories,
+            },
+        );
+        prop::collection::vec(condition, 0..4).prop_map(|conditions| TrainingSetDoc {
+            name: None,
+            source: None,
+            note: None,
+            conditions,
+        })
+    }
+
+    /// A valid set: unit quaternions, increasing time, enough of everything.
+    fn arb_valid_doc() -> impl Strategy<Value = TrainingSetDoc> {
+        let sample = (
+            prop::array::uniform3(-2.0..2.0f64),
+            prop::array::uniform4(-1.0..1.0f64),
+            0.001..1.0f64,
+        );
+        let trajectory = prop::collection::vec(sample, 3..6).prop_map(|raw| {
+            let mut t = 0.0;
+            let samples = raw
+                .into_iter()
+                .map(|(position, q, dt)| {
+                    t += dt;
+                    let q = if q.iter().map(|v| v * v).sum::<f64>() < 1e-6 {
+                        [1.0, 0.0, 0.0, 0.0]
+                    } else {
+                        Pose::from_arrays([0.0; 3], q).orientation_array()
+                    };
+                    SampleDoc {
+                        t,
+                        position,
+                        orientation: q,
+                    }
+                })
+                .collect();
+            TrajectoryDoc { id: None, samples }
+        });
+        prop::collection::vec(prop::collection::vec(trajectory, 2..4), 1..4).prop_map(
+            |conditions| TrainingSetDoc {
+                name: None,
+                source: None,
+                note: None,
+                conditions: conditions
+                    .into_iter()
+                    .enumerate()
+                    .map(|(c, trajectories)| ConditionDoc {
+                        label: format!("c{c}"),
+                        trajectories,
+                    })
+                    .collect(),
+            },
+        )
+    }
+
+    proptest! {
+        #[test]
+        fn every_issue_points_into_the_document(doc in arb_doc()) {
+            let value = serde_json::to_value(&doc).unwrap();
+            if let Err(errors) = TrainingSet::from_doc(doc) {
+                prop_assert!(!errors.issues.is_empty());
+                for issue in &errors.issues {
+                    // A defaulted id is absent from the document; its trajectory is not.
+                    let parent = issue.pointer.rsplit_once('/').map_or("", |(p, _)| p);
+                    prop_assert!(
+                        value.pointer(&issue.pointer).is_some() || value.pointer(parent).is_some(),
+                        "{} does not resolve", issue.pointer
+                    );
+                }
+            }
+        }
+
+        #[test]
+        fn valid_sets_survive_a_csv_round_trip(doc in arb_valid_doc()) {
+            let set = TrainingSet::from_doc(doc.clone()).unwrap();
+            let mut bytes = Vec::new();
+            write_csv(&doc, &mut bytes).unwrap();
+            let mut again = parse_csv(&bytes).unwrap().validate(&Limits::default()).unwrap();
+            again.name = set.name.clone();
+            prop_assert_eq!(again, set);
+        }
+    }
+}
