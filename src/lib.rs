@@ -12,10 +12,14 @@
 //!   synthetic generator.
 //! - [`gp`]: kernels, Gram matrices, Cholesky with jitter, marginal likelihood, fitting and
 //!   prediction, one GP per condition and output.
+//! - [`classify`]: the streaming classifier: closest-pose search, similarities, decision rules.
+//! - [`evaluate`]: replay of held-out trajectories, SPEC 7 metrics, seeded folds.
+//! - [`cli`]: the `handover` command line, one file per subcommand.
 //!
 //! The maths knows nothing of the network; the service modules sit on top of it.
 
 pub mod classify;
+pub mod cli;
 pub mod dataset;
 pub mod evaluate;
 pub mod geometry;

@@ -1,0 +1,94 @@
+//! The `handover` command line: one subcommand per file, each an `Args` struct (clap derive)
+//! with a `run` method. Add a subcommand by adding its file, a variant of [`Command`] and one
+//! arm in [`Command::run`].
+//!
+//! - `synth` ([`synth`]): writes a seeded synthetic training set.
+//! - `validate` ([`validate`]): checks a training set file and prints its summary.
+
+pub mod output;
+pub mod synth;
+pub mod validate;
+
+use std::ffi::OsString;
+use std::path::PathBuf;
+
+use clap::Parser;
+
+use crate::dataset::synth::SynthError;
+use crate::dataset::{LoadError, ValidationErrors};
+
+/// Early classification and trajectory prediction of human handovers.
+#[derive(Debug, Parser)]
+#[command(name = "handover", version, about, propagate_version = true)]
+pub enum Command {
+    /// Generate a seeded synthetic training set of paper-like handovers.
+    ///
+    /// One condition per grasp and handover orientation ("b-l": bottom grasp, handed over to
+    /// the left), each trajectory a minimum-jerk reach with human-like variation and sensor
+    /// noise. The file validates like any upload.
+    Synth(synth::Args),
+    /// Check a training set file (JSON or CSV) and print its summary as JSON.
+    ///
+    /// Every problem is reported at once, each with its JSON pointer (and line, for CSV).
+    Validate(validate::Args),
+}
+
+impl Command {
+    /// Runs the parsed subcommand.
+    pub fn run(self) -> Result<(), CliError> {
+        match self {
+            Command::Synth(args) => args.run(),
+            Command::Validate(args) => args.run(),
+        }
+    }
+}
+
+/// Why a subcommand failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    #[error("cannot write {}: {source}", path.display())]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot write to standard output: {source}")]
+    Output {
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Synth(#[from] SynthError),
+    #[error(transparent)]
+    Load(#[from] LoadError),
+    #[error(transparent)]
+    Invalid(#[from] ValidationErrors),
+}
+
+impl CliError {
+    /// The process exit code: 2 for bad options (as clap uses), 1 otherwise.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            CliError::Synth(_) => 2,
+            CliError::Write { .. }
+            | CliError::Output { .. }
+            | CliError::Load(_)
+            | CliError::Invalid(_) => 1,
+        }
+    }
+}
+
+/// Parses the process arguments and runs the subcommand. Bad arguments and `--help` exit the
+/// process from clap, as usual.
+pub fn run() -> Result<(), CliError> {
+    Command::parse().run()
+}
+
+/// Parses the given arguments (the first is the program name) and runs the subcommand.
+pub fn run_from<I, T>(args: I) -> Result<(), CliError>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    Command::parse_from(args).run()
+}
