@@ -17,3 +17,4 @@
 
 pub mod dataset;
 pub mod geometry;
+pub mod gp;

@@ -1,0 +1,417 @@
+//! A fitted condition GP and its predictions (Rasmussen & Williams 2006, alg. 2.1,
+//! eqs. 2.25-2.26): for each output `o`,
+//!
+//! `mean_o(x) = k_o(x)^T alpha_o`, `alpha_o = K_y,o^-1 y_o`;
+//! `var_o(x) = k_o(x, x) - v^T v`, `L_o v = k_o(x)`,
+//!
+//! with `K_y,o = K_o + (sigma_n,o^2 + jitter_o) I = L_o L_o^T`. The variance is the *latent*
+//! (noise-free) variance; rounding can make it slightly negative, in which case it is clipped
+//! to 0 and counted ([`ConditionGp::clipped_variances`]).
+//!
+//! Hot path: the training inputs are kept as structure-of-arrays, the kernel features of a
+//! query are computed once per training point and shared by the six outputs, and
+//! `sigma_f^2 alpha` is precomputed, so [`ConditionGp::predict_mean_into`] costs one `d_arc`,
+//! one square root and six `exp` per training point and allocates nothing.
+//!
+//! Serialisation stores inputs, targets, hyperparameters and jitter; the Cholesky factors and
+//! `alpha` are rebuilt on load (no `n^2` matrices in JSON).
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use faer::{Mat, MatMut, Par};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::cholesky::CholeskyWorkspace;
+use super::fit::FitOptions;
+use super::gram::{PairFeatures, fill_gram_lower};
+use super::kernel::{Hyperparameters, KernelKind, kernel_for};
+use super::lml::solve_alpha;
+use super::{GpError, OUTPUTS};
+use crate::geometry::{PackedPose, d_arc_raw};
+
+/// Predictive mean and latent variance of the six velocities.
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Default)]
+pub struct Prediction {
+    pub mean: [f64; OUTPUTS],
+    pub variance: [f64; OUTPUTS],
+}
+
+/// Caller-owned buffers for allocation-free prediction; get one from
+/// [`ConditionGp::scratch`].
+#[derive(Debug, Clone)]
+pub struct PredictScratch {
+    u: Vec<f64>,
+    v: Vec<f64>,
+    kstar: Mat<f64>,
+}
+
+/// What is stored of a fitted GP: everything but the derived matrices.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+pub struct ConditionGpDoc {
+    pub label: String,
+    pub kernel: KernelKind,
+    pub kernel_reason: String,
+    pub points_used: usize,
+    pub points_total: usize,
+    pub hyper_points: usize,
+    pub jitter: [f64; OUTPUTS],
+    pub hyper: [Hyperparameters; OUTPUTS],
+    pub lml: [f64; OUTPUTS],
+    pub dt: f64,
+    pub options: FitOptions,
+    pub inputs: Vec<PackedPose>,
+    pub targets: Vec<[f64; OUTPUTS]>,
+}
+
+/// One condition's six GPs, ready to predict.
+///
+/// Fields are the stored description ([`ConditionGpDoc`]); `lml` is the log marginal
+/// likelihood of the stored model (all `points_used` inputs) at the fitted hyperparameters,
+/// `jitter` the absolute jitter each output's Gram matrix needed, `dt` the condition's median
+/// sample period in seconds (the rollout step).
+#[derive(Serialize, Deserialize, Debug)]
+#[serde(try_from = "ConditionGpDoc", into = "ConditionGpDoc")]
+pub struct ConditionGp {
+    pub label: String,
+    pub kernel: KernelKind,
+    pub kernel_reason: String,
+    pub points_used: usize,
+    pub points_total: usize,
+    /// Inputs the hyperparameters were optimised on (a subset of the `points_used`).
+    pub hyper_points: usize,
+    pub jitter: [f64; OUTPUTS],
+    pub hyper: [Hyperparameters; OUTPUTS],
+    pub lml: [f64; OUTPUTS],
+    pub dt: f64,
+    pub options: FitOptions,
+    inputs: Vec<PackedPose>,
+    targets: Vec<[f64; OUTPUTS]>,
+    derived: Derived,
+    clipped: AtomicU64,
+}
+
+#[derive(Debug, Clone)]
+struct Derived {
+    /// Training inputs as structure of arrays: `qw, qx, qy, qz, px, py, pz`.
+    soa: [Vec<f64>; 7],
+    /// `sigma_f^2 alpha`, packed per training point.
+    alpha_sf2: Vec<[f64; OUTPUTS]>,
+    /// `(c_u, c_v)` of each output.
+    rates: [(f64, f64); OUTPUTS],
+    sf2: [f64; OUTPUTS],
+    factors: Vec<Mat<f64>>,
+}
+
+impl Clone for ConditionGp {
+    fn clone(&self) -> Self {
+        Self {
+            label: self.label.clone(),
+            kernel: self.kernel,
+            kernel_reason: self.kernel_reason.clone(),
+            points_used: self.points_used,
+            points_total: self.points_total,
+            hyper_points: self.hyper_points,
+            jitter: self.jitter,
+            hyper: self.hyper,
+            lml: self.lml,
+            dt: self.dt,
+            options: self.options.clone(),
+            inputs: self.inputs.clone(),
+            targets: self.targets.clone(),
+            derived: self.derived.clone(),
+            clipped: AtomicU64::new(self.clipped.load(Ordering::Relaxed)),
+        }
+    }
+}
+
+impl From<ConditionGp> for ConditionGpDoc {
+    fn from(gp: ConditionGp) -> Self {
+        Self {
+            label: gp.label,
+            kernel: gp.kernel,
+            kernel_reason: gp.kernel_reason,
+            points_used: gp.points_used,
+            points_total: gp.points_total,
+            hyper_points: gp.hyper_points,
+            jitter: gp.jitter,
+            hyper: gp.hyper,
+            lml: gp.lml,
+            dt: gp.dt,
+            options: gp.options,
+            inputs: gp.inputs,
+            targets: gp.targets,
+        }
+    }
+}
+
+impl TryFrom<ConditionGpDoc> for ConditionGp {
+    type Error = GpError;
+
+    /// Rebuilds the factors with the recorded jitter (falling back to the jitter rule if the
+    /// recorded jitter no longer suffices, which only rounding differences could cause).
+    fn try_from(doc: ConditionGpDoc) -> Result<Self, GpError> {
+        let invalid = |reason: String| GpError::InvalidModel {
+            condition: doc.label.clone(),
+            reason,
+        };
+        if doc.inputs.len() != doc.targets.len() || doc.inputs.is_empty() {
+            return Err(invalid(format!(
+                "{} inputs and {} targets",
+                doc.inputs.len(),
+                doc.targets.len()
+            )));
+        }
+        let Some(kernel) = kernel_for(doc.kernel) else {
+            return Err(invalid(
+                "kernel \"auto\" is not a covariance function".into(),
+            ));
+        };
+        let finite = doc.inputs.iter().flatten().all(|x| x.is_finite())
+            && doc.targets.iter().flatten().all(|x| x.is_finite())
+            && doc.hyper.iter().all(|h| {
+                [h.sigma_f, h.length_rot, h.length_pos, h.sigma_n]
+                    .iter()
+                    .all(|x| x.is_finite() && *x > 0.0)
+            });
+        if !finite {
+            return Err(invalid("non-finite or non-positive numbers".into()));
+        }
+        let feats = PairFeatures::new(kernel, &doc.inputs);
+        let n = doc.inputs.len();
+        let mut jitter = doc.jitter;
+        let factors = (0..OUTPUTS)
+            .into_par_iter()
+            .map(|o| {
+                let h = &doc.hyper[o];
+                let mut k = Mat::<f64>::zeros(n, n);
+                fill_gram_lower(kernel, h, &feats, h.sigma_n * h.sigma_n, &mut k);
+                let mut ws = CholeskyWorkspace::new(n);
+                let used = match ws.factor(k.as_ref(), doc.jitter[o], Par::Seq) {
+                    Ok(()) => doc.jitter[o],
+                    Err(_) => ws
+                        .factor_with_jitter(k.as_ref(), Par::Seq)
+                        .map(|(j, _)| j)
+                        .map_err(|f| GpError::NotPositiveDefinite {
+                            condition: doc.label.clone(),
+                            output: o,
+                            smallest_pivot: f.smallest_pivot,
+                            largest_jitter: f.largest_jitter,
+                        })?,
+                };
+                Ok((ws.l, used))
+            })
+            .collect::<Result<Vec<_>, GpError>>()?;
+        let mut ls = Vec::with_capacity(OUTPUTS);
+        for (o, (l, used)) in factors.into_iter().enumerate() {
+            jitter[o] = used;
+            ls.push(l);
+        }
+        Ok(Self::from_factors(doc, jitter, ls))
+    }
+}
+
+impl ConditionGp {
+    /// Assembles a model from its description and already computed factors `L_o` (lower
+    /// triangles read) of `K_o + (sigma_n,o^2 + jitter_o) I`.
+    pub(crate) fn from_factors(
+        doc: ConditionGpDoc,
+        jitter: [f64; OUTPUTS],
+        mut factors: Vec<Mat<f64>>,
+    ) -> Self {
+        let n = doc.inputs.len();
+        let kernel = kernel_for(doc.kernel).unwrap_or(&super::kernel::PaperKernel);
+        let mut alpha_sf2 = vec![[0.0; OUTPUTS]; n];
+        let mut rates = [(0.0, 0.0); OUTPUTS];
+        let mut sf2 = [0.0; OUTPUTS];
+        let mut a = Mat::<f64>::zeros(n, 1);
+        for (o, l) in factors.iter_mut().enumerate() {
+            super::cholesky::zero_upper(l);
+            let y: Vec<f64> = doc.targets.iter().map(|t| t[o]).collect();
+            solve_alpha(l.as_ref(), &y, a.as_mut());
+            let h = &doc.hyper[o];
+            sf2[o] = h.sigma_f * h.sigma_f;
+            rates[o] = kernel.rates(h);
+            for (i, row) in alpha_sf2.iter_mut().enumerate() {
+                row[o] = sf2[o] * a[(i, 0)];
+            }
+        }
+        let soa = std::array::from_fn(|c| doc.inputs.iter().map(|x| x[c]).collect());
+        Self {
+            label: doc.label,
+            kernel: doc.kernel,
+            kernel_reason: doc.kernel_reason,
+            points_used: doc.points_used,
+            points_total: doc.points_total,
+            hyper_points: doc.hyper_points,
+            jitter,
+            hyper: doc.hyper,
+            lml: doc.lml,
+            dt: doc.dt,
+            options: doc.options,
+            inputs: doc.inputs,
+            targets: doc.targets,
+            derived: Derived {
+                soa,
+                alpha_sf2,
+                rates,
+                sf2,
+                factors,
+            },
+            clipped: AtomicU64::new(0),
+        }
+    }
+
+    /// The training inputs the model conditions on.
+    pub fn inputs(&self) -> &[PackedPose] {
+        &self.inputs
+    }
+
+    /// The velocity targets of [`ConditionGp::inputs`].
+    pub fn targets(&self) -> &[[f64; OUTPUTS]] {
+        &self.targets
+    }
+
+    /// How many predicted variances were negative from rounding and clipped to 0 so far.
+    pub fn clipped_variances(&self) -> u64 {
+        self.clipped.load(Ordering::Relaxed)
+    }
+
+    /// Buffers for [`ConditionGp::predict_into`] and [`ConditionGp::predict_mean_into`].
+    pub fn scratch(&self) -> PredictScratch {
+        let n = self.inputs.len();
+        PredictScratch {
+            u: vec![0.0; n],
+            v: vec![0.0; n],
+            kstar: Mat::zeros(n, OUTPUTS),
+        }
+    }
+
+    /// Features `(u_i, v_i)` of `(x, x_i)` for every training point, into the scratch.
+    #[inline]
+    fn features_into(&self, x: &PackedPose, u: &mut [f64], v: &mut [f64]) {
+        let [qw, qx, qy, qz, px, py, pz] = &self.derived.soa;
+        let xq = [x[0], x[1], x[2], x[3]];
+        let n = qw.len();
+        let (u, v) = (&mut u[..n], &mut v[..n]);
+        for i in 0..n {
+            let (dx, dy, dz) = (px[i] - x[4], py[i] - x[5], pz[i] - x[6]);
+            let dp2 = dx * dx + dy * dy + dz * dz;
+            match self.kernel {
+                KernelKind::Chordal => {
+                    let c = qw[i] * xq[0] + qx[i] * xq[1] + qy[i] * xq[2] + qz[i] * xq[3];
+                    u[i] = (1.0 - c * c).max(0.0);
+                    v[i] = dp2;
+                }
+                KernelKind::Product => {
+                    let a = d_arc_raw([qw[i], qx[i], qy[i], qz[i]], xq);
+                    u[i] = a * a;
+                    v[i] = dp2;
+                }
+                KernelKind::Paper | KernelKind::Auto => {
+                    let d = d_arc_raw([qw[i], qx[i], qy[i], qz[i]], xq) + dp2.sqrt();
+                    u[i] = d * d;
+                    v[i] = 0.0;
+                }
+            }
+        }
+    }
+
+    /// Predictive mean only: the cheap path used by rollouts. Allocates nothing.
+    pub fn predict_mean_into(
+        &self,
+        x: &PackedPose,
+        scratch: &mut PredictScratch,
+        mean: &mut [f64; OUTPUTS],
+    ) {
+        self.features_into(x, &mut scratch.u, &mut scratch.v);
+        let rates = &self.derived.rates;
+        let mut acc = [0.0; OUTPUTS];
+        for ((a, u), v) in self
+            .derived
+            .alpha_sf2
+            .iter()
+            .zip(&scratch.u)
+            .zip(&scratch.v)
+        {
+            for o in 0..OUTPUTS {
+                acc[o] += a[o] * (-(rates[o].0 * u + rates[o].1 * v)).exp();
+            }
+        }
+        *mean = acc;
+    }
+
+    /// Mean and latent variance into `out`. Allocates nothing.
+    pub fn predict_into(&self, x: &PackedPose, scratch: &mut PredictScratch, out: &mut Prediction) {
+        self.features_into(x, &mut scratch.u, &mut scratch.v);
+        let rates = &self.derived.rates;
+        let sf2 = &self.derived.sf2;
+        for (o, (&(cu, cv), &s)) in rates.iter().zip(sf2).enumerate() {
+            let col = scratch.kstar.col_as_slice_mut(o);
+            let mut m = 0.0;
+            for (((k, u), v), a) in col
+                .iter_mut()
+                .zip(&scratch.u)
+                .zip(&scratch.v)
+                .zip(&self.derived.alpha_sf2)
+            {
+                let e = (-(cu * u + cv * v)).exp();
+                *k = s * e;
+                m += a[o] * e;
+            }
+            out.mean[o] = m;
+        }
+        for (o, (l, &s)) in self.derived.factors.iter().zip(sf2).enumerate() {
+            let rhs: MatMut<'_, f64> = scratch.kstar.as_mut().subcols_mut(o, 1);
+            faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+                l.as_ref(),
+                rhs,
+                Par::Seq,
+            );
+            let vv: f64 = scratch.kstar.col_as_slice(o).iter().map(|x| x * x).sum();
+            let var = s - vv;
+            out.variance[o] = if var < 0.0 {
+                self.clipped.fetch_add(1, Ordering::Relaxed);
+                0.0
+            } else {
+                var
+            };
+        }
+    }
+
+    /// Mean and latent variance at `x`.
+    pub fn predict(&self, x: &PackedPose) -> Prediction {
+        let mut scratch = self.scratch();
+        let mut out = Prediction::default();
+        self.predict_into(x, &mut scratch, &mut out);
+        out
+    }
+
+    /// [`ConditionGp::predict`] for many poses, in parallel.
+    pub fn predict_batch(&self, xs: &[PackedPose]) -> Vec<Prediction> {
+        xs.par_iter()
+            .map_init(
+                || self.scratch(),
+                |scratch, x| {
+                    let mut out = Prediction::default();
+                    self.predict_into(x, scratch, &mut out);
+                    out
+                },
+            )
+            .collect()
+    }
+
+    /// Hyperparameters of the classifier kernel (SPEC 6 step 2): the geometric mean of each
+    /// hyperparameter over the six outputs.
+    pub fn classifier_hyper(&self) -> Hyperparameters {
+        let gm = |f: fn(&Hyperparameters) -> f64| {
+            (self.hyper.iter().map(|h| f(h).ln()).sum::<f64>() / OUTPUTS as f64).exp()
+        };
+        Hyperparameters {
+            sigma_f: gm(|h| h.sigma_f),
+            length_rot: gm(|h| h.length_rot),
+            length_pos: gm(|h| h.length_pos),
+            sigma_n: gm(|h| h.sigma_n),
+        }
+    }
+}
