@@ -17,6 +17,7 @@
 //!   2.25-2.26: `mean = k*^T alpha`, `var = k(x, x) - v^T v`, `L v = k*`).
 
 pub mod cholesky;
+mod fastmath;
 pub mod fit;
 pub mod gram;
 pub mod kernel;

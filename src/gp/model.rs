@@ -27,8 +27,8 @@ use super::fit::FitOptions;
 use super::gram::{PairFeatures, fill_gram_lower};
 use super::kernel::{Hyperparameters, KernelKind, kernel_for};
 use super::lml::solve_alpha;
-use super::{GpError, OUTPUTS};
-use crate::geometry::{PackedPose, d_arc_raw};
+use super::{GpError, OUTPUTS, fastmath};
+use crate::geometry::PackedPose;
 
 /// Predictive mean and latent variance of the six velocities.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Default)]
@@ -95,8 +95,8 @@ pub struct ConditionGp {
 struct Derived {
     /// Training inputs as structure of arrays: `qw, qx, qy, qz, px, py, pz`.
     soa: [Vec<f64>; 7],
-    /// `sigma_f^2 alpha`, packed per training point.
-    alpha_sf2: Vec<[f64; OUTPUTS]>,
+    /// `sigma_f^2 alpha` of each output (structure of arrays).
+    alpha_sf2: [Vec<f64>; OUTPUTS],
     /// `(c_u, c_v)` of each output.
     rates: [(f64, f64); OUTPUTS],
     sf2: [f64; OUTPUTS],
@@ -221,7 +221,7 @@ impl ConditionGp {
     ) -> Self {
         let n = doc.inputs.len();
         let kernel = kernel_for(doc.kernel).unwrap_or(&super::kernel::PaperKernel);
-        let mut alpha_sf2 = vec![[0.0; OUTPUTS]; n];
+        let mut alpha_sf2: [Vec<f64>; OUTPUTS] = std::array::from_fn(|_| vec![0.0; n]);
         let mut rates = [(0.0, 0.0); OUTPUTS];
         let mut sf2 = [0.0; OUTPUTS];
         let mut a = Mat::<f64>::zeros(n, 1);
@@ -232,8 +232,8 @@ impl ConditionGp {
             let h = &doc.hyper[o];
             sf2[o] = h.sigma_f * h.sigma_f;
             rates[o] = kernel.rates(h);
-            for (i, row) in alpha_sf2.iter_mut().enumerate() {
-                row[o] = sf2[o] * a[(i, 0)];
+            for (i, value) in alpha_sf2[o].iter_mut().enumerate() {
+                *value = sf2[o] * a[(i, 0)];
             }
         }
         let soa = std::array::from_fn(|c| doc.inputs.iter().map(|x| x[c]).collect());
@@ -287,29 +287,39 @@ impl ConditionGp {
         }
     }
 
-    /// Features `(u_i, v_i)` of `(x, x_i)` for every training point, into the scratch.
+    /// Features `(u_i, v_i)` of `(x, x_i)` for every training point, into the scratch (one
+    /// straight loop per kernel, so the match is outside the hot loop).
     #[inline]
     fn features_into(&self, x: &PackedPose, u: &mut [f64], v: &mut [f64]) {
         let [qw, qx, qy, qz, px, py, pz] = &self.derived.soa;
         let xq = [x[0], x[1], x[2], x[3]];
         let n = qw.len();
+        // Equal lengths up front, so the loops below carry no bounds checks and vectorise.
+        let (qw, qx, qy, qz) = (&qw[..n], &qx[..n], &qy[..n], &qz[..n]);
+        let (px, py, pz) = (&px[..n], &py[..n], &pz[..n]);
         let (u, v) = (&mut u[..n], &mut v[..n]);
-        for i in 0..n {
+        let dp2 = |i: usize| {
             let (dx, dy, dz) = (px[i] - x[4], py[i] - x[5], pz[i] - x[6]);
-            let dp2 = dx * dx + dy * dy + dz * dz;
-            match self.kernel {
-                KernelKind::Chordal => {
+            dx * dx + dy * dy + dz * dz
+        };
+        match self.kernel {
+            KernelKind::Chordal => {
+                for i in 0..n {
                     let c = qw[i] * xq[0] + qx[i] * xq[1] + qy[i] * xq[2] + qz[i] * xq[3];
                     u[i] = (1.0 - c * c).max(0.0);
-                    v[i] = dp2;
+                    v[i] = dp2(i);
                 }
-                KernelKind::Product => {
-                    let a = d_arc_raw([qw[i], qx[i], qy[i], qz[i]], xq);
+            }
+            KernelKind::Product => {
+                for i in 0..n {
+                    let a = fastmath::d_arc([qw[i], qx[i], qy[i], qz[i]], xq);
                     u[i] = a * a;
-                    v[i] = dp2;
+                    v[i] = dp2(i);
                 }
-                KernelKind::Paper | KernelKind::Auto => {
-                    let d = d_arc_raw([qw[i], qx[i], qy[i], qz[i]], xq) + dp2.sqrt();
+            }
+            KernelKind::Paper | KernelKind::Auto => {
+                for i in 0..n {
+                    let d = fastmath::d_arc([qw[i], qx[i], qy[i], qz[i]], xq) + dp2(i).sqrt();
                     u[i] = d * d;
                     v[i] = 0.0;
                 }
@@ -325,41 +335,40 @@ impl ConditionGp {
         mean: &mut [f64; OUTPUTS],
     ) {
         self.features_into(x, &mut scratch.u, &mut scratch.v);
-        let rates = &self.derived.rates;
-        let mut acc = [0.0; OUTPUTS];
-        for ((a, u), v) in self
-            .derived
-            .alpha_sf2
-            .iter()
-            .zip(&scratch.u)
-            .zip(&scratch.v)
+        for ((m, &(cu, cv)), alpha) in mean
+            .iter_mut()
+            .zip(&self.derived.rates)
+            .zip(&self.derived.alpha_sf2)
         {
-            for o in 0..OUTPUTS {
-                acc[o] += a[o] * (-(rates[o].0 * u + rates[o].1 * v)).exp();
+            let mut acc = [0.0; 4];
+            let chunks = alpha
+                .chunks_exact(4)
+                .zip(scratch.u.chunks_exact(4))
+                .zip(scratch.v.chunks_exact(4));
+            for ((a, u), v) in chunks {
+                for l in 0..4 {
+                    acc[l] += a[l] * fastmath::exp(-(cu * u[l] + cv * v[l]));
+                }
             }
+            let tail = alpha.len() / 4 * 4;
+            let mut sum = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+            for i in tail..alpha.len() {
+                sum += alpha[i] * fastmath::exp(-(cu * scratch.u[i] + cv * scratch.v[i]));
+            }
+            *m = sum;
         }
-        *mean = acc;
     }
 
     /// Mean and latent variance into `out`. Allocates nothing.
     pub fn predict_into(&self, x: &PackedPose, scratch: &mut PredictScratch, out: &mut Prediction) {
-        self.features_into(x, &mut scratch.u, &mut scratch.v);
+        self.predict_mean_into(x, scratch, &mut out.mean);
         let rates = &self.derived.rates;
         let sf2 = &self.derived.sf2;
         for (o, (&(cu, cv), &s)) in rates.iter().zip(sf2).enumerate() {
             let col = scratch.kstar.col_as_slice_mut(o);
-            let mut m = 0.0;
-            for (((k, u), v), a) in col
-                .iter_mut()
-                .zip(&scratch.u)
-                .zip(&scratch.v)
-                .zip(&self.derived.alpha_sf2)
-            {
-                let e = (-(cu * u + cv * v)).exp();
-                *k = s * e;
-                m += a[o] * e;
+            for ((k, u), v) in col.iter_mut().zip(&scratch.u).zip(&scratch.v) {
+                *k = s * fastmath::exp(-(cu * u + cv * v));
             }
-            out.mean[o] = m;
         }
         for (o, (l, &s)) in self.derived.factors.iter().zip(sf2).enumerate() {
             let rhs: MatMut<'_, f64> = scratch.kstar.as_mut().subcols_mut(o, 1);
