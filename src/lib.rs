@@ -14,6 +14,8 @@
 //!   prediction, one GP per condition and output.
 //! - [`classify`]: the streaming classifier: closest-pose search, similarities, decision rules.
 //! - [`evaluate`]: replay of held-out trajectories, SPEC 7 metrics, seeded folds.
+//! - [`model`]: a fitted model (GPs, classifier index, options), versioned on disk.
+//! - [`predict`]: the rollout of the nominated condition's GP.
 //! - [`cli`]: the `handover` command line, one file per subcommand.
 //!
 //! The maths knows nothing of the network; the service modules sit on top of it.
@@ -24,3 +26,5 @@ pub mod dataset;
 pub mod evaluate;
 pub mod geometry;
 pub mod gp;
+pub mod model;
+pub mod predict;

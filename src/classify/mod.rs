@@ -11,6 +11,7 @@
 //! first sample (the eigen-clip path of the paper similarity on an indefinite Gram matrix
 //! excepted).
 
+pub mod kinematics;
 pub mod rules;
 pub mod search;
 pub mod similarity;
@@ -19,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::PackedPose;
 use crate::gp::{Hyperparameters, KernelKind};
-pub use rules::{Decision, DecisionOverrides, DecisionParams, Rule, RuleState};
+pub use rules::{Decision, DecisionOverrides, DecisionParams, InvalidParam, Rule, RuleState};
 pub use search::{Closest, TrajectoryIndex};
 pub use similarity::Similarity;
 use similarity::{MahalanobisScratch, mahalanobis, normalise};
@@ -74,9 +75,15 @@ pub struct Stream {
     dtw: Vec<f64>,
     probabilities: Vec<f64>,
     scores: Vec<f64>,
+    /// `ln` of each active condition's score up to a common constant (no underflow), for
+    /// re-running the rules offline ([`crate::evaluate::calibrate`]).
+    log_scores: Vec<f64>,
     distances: Vec<f64>,
     closest_poses: Vec<PackedPose>,
     scratch: MahalanobisScratch,
+    /// Recent samples and the last sample's velocity (kinematic similarity only).
+    history: kinematics::History,
+    velocity: [f64; 6],
     last_t: Option<f64>,
     seen: usize,
 }
@@ -100,6 +107,12 @@ impl Stream {
     /// `1 / d_M`); 0 for eliminated conditions.
     pub fn scores(&self) -> &[f64] {
         &self.scores
+    }
+
+    /// `ln` of the last sample's scores up to a constant shared by all conditions
+    /// (`-inf` for inactive ones). Unlike [`Stream::scores`] these never underflow.
+    pub fn log_scores(&self) -> &[f64] {
+        &self.log_scores
     }
 
     pub fn nominated(&self) -> Option<usize> {
@@ -131,6 +144,11 @@ impl Stream {
             }
         });
         self.probabilities.iter_mut().for_each(|p| *p = 0.0);
+        self.log_scores
+            .iter_mut()
+            .for_each(|s| *s = f64::NEG_INFINITY);
+        self.history.clear();
+        self.velocity = [0.0; 6];
         self.last_t = None;
         self.seen = 0;
     }
@@ -143,6 +161,12 @@ impl Classifier {
         similarity: Similarity,
         defaults: DecisionParams,
     ) -> Self {
+        let mut conditions = conditions;
+        if let Similarity::Kinematic { lag_s, .. } = similarity {
+            for t in conditions.iter_mut().flat_map(|c| &mut c.trajectories) {
+                t.prepare_velocities(lag_s);
+            }
+        }
         let mut offsets = Vec::with_capacity(conditions.len());
         let mut total = 0;
         for c in &conditions {
@@ -177,9 +201,8 @@ impl Classifier {
     }
 
     /// Same classifier with another similarity.
-    pub fn with_similarity(mut self, similarity: Similarity) -> Self {
-        self.similarity = similarity;
-        self
+    pub fn with_similarity(self, similarity: Similarity) -> Self {
+        Self::new(self.conditions, similarity, self.defaults)
     }
 
     /// Same classifier with other default decision parameters.
@@ -226,9 +249,16 @@ impl Classifier {
             },
             probabilities: vec![0.0; n],
             scores: vec![0.0; n],
+            log_scores: vec![f64::NEG_INFINITY; n],
             distances: Vec::with_capacity(max_j),
             closest_poses: Vec::with_capacity(max_j),
             scratch: MahalanobisScratch::default(),
+            history: if matches!(self.similarity, Similarity::Kinematic { .. }) {
+                kinematics::History::default()
+            } else {
+                kinematics::History::empty()
+            },
+            velocity: [0.0; 6],
             last_t: None,
             seen: 0,
         }
@@ -239,6 +269,9 @@ impl Classifier {
         out.clear();
         stream.last_t = Some(t);
         stream.seen += 1;
+        if let Similarity::Kinematic { lag_s, .. } = self.similarity {
+            stream.velocity = stream.history.push(pose, t, lag_s);
+        }
         if let Some(n) = stream.rules.nominated() {
             self.search_condition(stream, n, pose);
             return;
@@ -284,6 +317,7 @@ impl Classifier {
         for n in 0..n_cond {
             if !active[n] {
                 stream.probabilities[n] = 0.0;
+                stream.log_scores[n] = f64::NEG_INFINITY;
                 continue;
             }
             let base = self.offsets[n];
@@ -294,6 +328,18 @@ impl Classifier {
                     let acc = &stream.accumulated[base..base + cond.trajectories.len()];
                     acc.iter().copied().fold(f64::INFINITY, f64::min) / stream.seen as f64
                 }
+                Similarity::Kinematic { weight_s, .. } => closest
+                    .iter()
+                    .zip(&cond.trajectories)
+                    .map(|(c, traj)| {
+                        c.distance
+                            + weight_s
+                                * kinematics::velocity_distance(
+                                    &stream.velocity,
+                                    &traj.velocities()[c.index],
+                                )
+                    })
+                    .fold(f64::INFINITY, f64::min),
                 _ => closest
                     .iter()
                     .map(|c| c.distance)
@@ -317,9 +363,15 @@ impl Classifier {
                     );
                     inverse(d_m)
                 }
-                Similarity::Nearest => inverse(nearest),
+                Similarity::Nearest | Similarity::Kinematic { .. } => inverse(nearest),
                 // Shifted below by the smallest nearest distance so that exp cannot underflow.
                 Similarity::Softmax { .. } | Similarity::Dtw { .. } => nearest,
+            };
+            stream.log_scores[n] = match self.similarity {
+                Similarity::Softmax { temperature } | Similarity::Dtw { temperature } => {
+                    -nearest / temperature
+                }
+                _ => stream.probabilities[n].ln(),
             };
         }
         if let Similarity::Softmax { temperature } | Similarity::Dtw { temperature } =
@@ -333,6 +385,15 @@ impl Classifier {
             }
         }
         stream.scores.copy_from_slice(&stream.probabilities);
+        let sharpness = stream.rules.params().sharpness;
+        if sharpness != 1.0 {
+            sharpen(
+                &stream.log_scores,
+                active,
+                sharpness,
+                &mut stream.probabilities,
+            );
+        }
         normalise(&mut stream.probabilities, active);
     }
 
@@ -400,6 +461,28 @@ fn dtw_step(
     (closest, best)
 }
 
+/// `p_n = exp(s (ln score_n - max ln score))` over the active conditions (before
+/// normalising); an infinite log-score (distance zero) keeps all the mass.
+pub fn sharpen(log_scores: &[f64], active: &[bool], s: f64, out: &mut [f64]) {
+    let top = (0..log_scores.len())
+        .filter(|&i| active[i])
+        .map(|i| log_scores[i])
+        .fold(f64::NEG_INFINITY, f64::max);
+    for (i, p) in out.iter_mut().enumerate() {
+        *p = if !active[i] {
+            0.0
+        } else if top == f64::INFINITY {
+            if log_scores[i] == f64::INFINITY {
+                f64::INFINITY
+            } else {
+                0.0
+            }
+        } else {
+            (s * (log_scores[i] - top)).exp()
+        };
+    }
+}
+
 /// `1 / d` with `d = 0` mapped to `+inf` (normalise gives such ties all the mass).
 fn inverse(d: f64) -> f64 {
     if d > 0.0 { 1.0 / d } else { f64::INFINITY }
@@ -458,7 +541,12 @@ impl ConditionIndex {
             trajectories: condition
                 .trajectories
                 .iter()
-                .map(|t| TrajectoryIndex::new(t.poses.iter().map(|p| p.packed()).collect()))
+                .map(|t| {
+                    TrajectoryIndex::with_times(
+                        t.poses.iter().map(|p| p.packed()).collect(),
+                        t.t.clone(),
+                    )
+                })
                 .collect(),
             kernel,
             hyper,

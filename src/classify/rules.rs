@@ -30,6 +30,10 @@ pub struct DecisionParams {
     pub rho_nom: f64,
     /// Window length `m` in samples.
     pub window: usize,
+    /// Exponent `s` applied to the similarity before normalising: `p_n ~ score_n^s` (for
+    /// `paper`, `d_M^-s`; for softmax, a temperature divided by `s`). 1 is the paper's eq. 12;
+    /// larger values sharpen the probabilities of many similar conditions.
+    pub sharpness: f64,
 }
 
 impl Default for DecisionParams {
@@ -41,6 +45,7 @@ impl Default for DecisionParams {
             theta_nom: 0.9,
             rho_nom: 3.0,
             window: 20,
+            sharpness: 1.0,
         }
     }
 }
@@ -55,6 +60,7 @@ pub struct DecisionOverrides {
     pub theta_nom: Option<f64>,
     pub rho_nom: Option<f64>,
     pub window: Option<usize>,
+    pub sharpness: Option<f64>,
 }
 
 /// Why a parameter set is unusable.
@@ -76,6 +82,7 @@ impl DecisionParams {
             theta_nom: o.theta_nom.unwrap_or(self.theta_nom),
             rho_nom: o.rho_nom.unwrap_or(self.rho_nom),
             window: o.window.unwrap_or(self.window),
+            sharpness: o.sharpness.unwrap_or(self.sharpness),
         };
         p.validate()?;
         Ok(p)
@@ -101,6 +108,9 @@ impl DecisionParams {
         }
         if !(self.rho_nom.is_finite() && self.rho_nom >= 1.0) {
             return bad("rho_nom", self.rho_nom, "must be finite and >= 1");
+        }
+        if !(self.sharpness.is_finite() && self.sharpness > 0.0 && self.sharpness <= 100.0) {
+            return bad("sharpness", self.sharpness, "must be in (0, 100]");
         }
         if self.window == 0 || self.window > MAX_WINDOW {
             return bad("window", self.window as f64, "must be in 1..=10000");

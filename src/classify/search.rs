@@ -36,6 +36,11 @@ struct Block {
 pub struct TrajectoryIndex {
     poses: Vec<PackedPose>,
     blocks: Vec<Block>,
+    /// Time stamps of the poses (seconds).
+    times: Vec<f64>,
+    /// Lagged velocity of every pose for the kinematic similarity (see
+    /// [`TrajectoryIndex::prepare_velocities`]; zeros until then).
+    velocities: Vec<[f64; 6]>,
 }
 
 /// The closest pose of a trajectory: its index and `d_mag` to the query.
@@ -77,7 +82,38 @@ impl TrajectoryIndex {
                 }
             })
             .collect();
-        Self { poses, blocks }
+        let n = poses.len();
+        Self {
+            poses,
+            blocks,
+            times: (0..n).map(|k| k as f64).collect(),
+            velocities: vec![[0.0; 6]; n],
+        }
+    }
+
+    /// An index with the poses' time stamps (`t.len() == poses.len()`, increasing); without
+    /// them ([`TrajectoryIndex::new`]) the poses are taken to be one second apart.
+    pub fn with_times(poses: Vec<PackedPose>, t: Vec<f64>) -> Self {
+        debug_assert_eq!(poses.len(), t.len());
+        Self {
+            times: t,
+            ..Self::new(poses)
+        }
+    }
+
+    /// Computes each pose's velocity over `lag` seconds ([`super::kinematics`]).
+    pub fn prepare_velocities(&mut self, lag: f64) {
+        self.velocities = super::kinematics::trajectory_velocities(&self.poses, &self.times, lag);
+    }
+
+    /// Time stamps of the poses.
+    pub fn times(&self) -> &[f64] {
+        &self.times
+    }
+
+    /// Velocities of the poses (zeros before [`TrajectoryIndex::prepare_velocities`]).
+    pub fn velocities(&self) -> &[[f64; 6]] {
+        &self.velocities
     }
 
     /// The poses, in time order.

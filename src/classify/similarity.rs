@@ -30,17 +30,35 @@ use crate::gp::{Hyperparameters, KernelKind, kernel_value};
 pub enum Similarity {
     Paper,
     Nearest,
-    Softmax { temperature: f64 },
-    Dtw { temperature: f64 },
+    Softmax {
+        temperature: f64,
+    },
+    Dtw {
+        temperature: f64,
+    },
+    /// Nearest with the velocity: `p_n ~ 1 / min_j (d_j + weight_s |w - w_j|)`, `w` the
+    /// observed pose's velocity over the last `lag_s` seconds and `w_j` the training velocity
+    /// at the closest pose `c_j`, computed the same way (see [`crate::classify::kinematics`]).
+    Kinematic {
+        weight_s: f64,
+        lag_s: f64,
+    },
 }
 
 impl Similarity {
+    /// The default similarity: best on held-out real and synthetic data (RESULTS.md).
+    pub const KINEMATIC_DEFAULT: Similarity = Similarity::Kinematic {
+        weight_s: 1.0,
+        lag_s: 0.1,
+    };
+
     pub fn name(&self) -> &'static str {
         match self {
             Similarity::Paper => "paper",
             Similarity::Nearest => "nearest",
             Similarity::Softmax { .. } => "softmax",
             Similarity::Dtw { .. } => "dtw",
+            Similarity::Kinematic { .. } => "kinematic",
         }
     }
 }

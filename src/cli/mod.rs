@@ -4,7 +4,12 @@
 //!
 //! - `synth` ([`synth`]): writes a seeded synthetic training set.
 //! - `validate` ([`validate`]): checks a training set file and prints its summary.
+//! - `fit` ([`fit`]): fits a model file.
+//! - `evaluate` ([`evaluate`]): held-out or cross-validated metrics of SPEC 7.
 
+pub mod evaluate;
+pub mod fit;
+pub mod model_args;
 pub mod output;
 pub mod synth;
 pub mod validate;
@@ -14,8 +19,12 @@ use std::path::PathBuf;
 
 use clap::Parser;
 
+use crate::classify::InvalidParam;
 use crate::dataset::synth::SynthError;
 use crate::dataset::{LoadError, ValidationErrors};
+use crate::evaluate::report::EvaluateError;
+use crate::model::ModelError;
+use model_args::OptionsError;
 
 /// Early classification and trajectory prediction of human handovers.
 #[derive(Debug, Parser)]
@@ -31,6 +40,13 @@ pub enum Command {
     ///
     /// Every problem is reported at once, each with its JSON pointer (and line, for CSV).
     Validate(validate::Args),
+    /// Fit a model (one GP per condition, classifier index, calibrated thresholds) and write it.
+    Fit(fit::Args),
+    /// Measure early classification and prediction on labelled test trajectories.
+    ///
+    /// Fits on --train and replays every --test trajectory sample by sample through the same
+    /// streaming classifier the server uses; without --test, cross-validates --train.
+    Evaluate(evaluate::Args),
 }
 
 impl Command {
@@ -39,6 +55,8 @@ impl Command {
         match self {
             Command::Synth(args) => args.run(),
             Command::Validate(args) => args.run(),
+            Command::Fit(args) => args.run(),
+            Command::Evaluate(args) => args.run(),
         }
     }
 }
@@ -57,6 +75,22 @@ pub enum CliError {
         #[source]
         source: std::io::Error,
     },
+    #[error("cannot read {}: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{0}")]
+    Usage(String),
+    #[error(transparent)]
+    Options(#[from] OptionsError),
+    #[error(transparent)]
+    Decision(#[from] InvalidParam),
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error(transparent)]
+    Evaluate(#[from] EvaluateError),
     #[error(transparent)]
     Synth(#[from] SynthError),
     #[error(transparent)]
@@ -69,8 +103,14 @@ impl CliError {
     /// The process exit code: 2 for bad options (as clap uses), 1 otherwise.
     pub fn exit_code(&self) -> u8 {
         match self {
-            CliError::Synth(_) => 2,
-            CliError::Write { .. }
+            CliError::Synth(_)
+            | CliError::Usage(_)
+            | CliError::Options(_)
+            | CliError::Decision(_) => 2,
+            CliError::Read { .. }
+            | CliError::Model(_)
+            | CliError::Evaluate(_)
+            | CliError::Write { .. }
             | CliError::Output { .. }
             | CliError::Load(_)
             | CliError::Invalid(_) => 1,

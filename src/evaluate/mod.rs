@@ -7,7 +7,9 @@
 //!   nominated condition if one was nominated by then, else the argmax of the integral of `p_n`
 //!   over the samples seen (eq. 13 over `[0, f]`).
 
+pub mod calibrate;
 pub mod folds;
+pub mod report;
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -29,6 +31,8 @@ pub struct ReplayOutcome {
     pub len: usize,
     /// Nominated condition and the 1-based step of the nomination.
     pub nomination: Option<(usize, usize)>,
+    /// Rollout horizon (steps) estimated from the phase at nomination.
+    pub nomination_horizon: Option<usize>,
     /// Answer after `ceil(f T)` samples for each of [`FRACTIONS`].
     pub answers_at: [usize; 5],
     /// Final answer: the nominated condition, else the integral's argmax over the whole trajectory.
@@ -59,6 +63,7 @@ pub fn replay(
     let mut stream = classifier.stream(params);
     let mut decisions: Vec<Decision> = Vec::with_capacity(classifier.conditions().len() + 1);
     let mut nomination = None;
+    let mut nomination_horizon = None;
     let mut update_ns = Vec::with_capacity(len);
     for (k, (pose, &tk)) in poses.iter().zip(t).enumerate() {
         let start = Instant::now();
@@ -67,6 +72,7 @@ pub fn replay(
         for d in &decisions {
             if let Decision::Nominated { condition, .. } = d {
                 nomination = Some((*condition, k + 1));
+                nomination_horizon = Some(classifier.horizon(&stream, *condition));
             }
         }
         for (c, &at) in checkpoints.iter().enumerate() {
@@ -79,6 +85,7 @@ pub fn replay(
         truth,
         len,
         nomination,
+        nomination_horizon,
         answers_at,
         answer: stream.rules().answer(),
         update_ns,

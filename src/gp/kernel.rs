@@ -37,6 +37,18 @@ pub enum KernelKind {
     Auto,
 }
 
+impl KernelKind {
+    /// The name used in files, options and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            KernelKind::Paper => "paper",
+            KernelKind::Product => "product",
+            KernelKind::Chordal => "chordal",
+            KernelKind::Auto => "auto",
+        }
+    }
+}
+
 /// Hyperparameters of one output's GP. For the paper kernel `length_rot == length_pos`
 /// (one length scale, in the mixed unit of `d_mag`: radians of half-angle plus metres).
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]

@@ -10,6 +10,7 @@ fn params() -> DecisionParams {
         theta_nom: 0.95,
         rho_nom: 1e9, // window nomination off unless a test turns it on
         window: 4,
+        sharpness: 1.0,
     }
 }
 

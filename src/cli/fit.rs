@@ -1,0 +1,69 @@
+//! `handover fit`: fits a model on a training set and writes it as JSON.
+
+use std::path::PathBuf;
+
+use super::CliError;
+use super::model_args::ModelArgs;
+use super::output::write_atomic;
+use crate::dataset::load_training_set;
+use crate::model::Model;
+
+/// Options of `handover fit`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Training set (JSON or CSV).
+    #[arg(long, value_name = "FILE")]
+    pub train: PathBuf,
+    /// Model file to write (replaced atomically).
+    #[arg(long, value_name = "MODEL.json")]
+    pub out: PathBuf,
+    /// Model name (default: the training set's name).
+    #[arg(long)]
+    pub name: Option<String>,
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
+
+impl Args {
+    pub fn run(self) -> Result<(), CliError> {
+        let options = self.model.options()?;
+        let mut set = load_training_set(&self.train)?;
+        if options.fit.dedup {
+            set.dedup_repeated();
+        }
+        let name = self.name.clone().unwrap_or_else(|| set.name.clone());
+        let model = Model::fit(&set, &name, options, &|_| {})?;
+        let mut bytes = serde_json::to_vec(&model).map_err(|e| CliError::Write {
+            path: self.out.clone(),
+            source: e.into(),
+        })?;
+        bytes.push(b'\n');
+        write_atomic(&self.out, &bytes).map_err(|source| CliError::Write {
+            path: self.out.clone(),
+            source,
+        })?;
+        eprintln!(
+            "wrote {}: {} conditions, kernels {:?}, fitted in {:.1} s{}",
+            self.out.display(),
+            model.conditions.len(),
+            model
+                .conditions
+                .iter()
+                .map(|c| c.gp.kernel.name())
+                .collect::<Vec<_>>(),
+            model.fit_seconds,
+            match &model.calibration {
+                Some(c) => format!(
+                    "; calibrated on {} held-out trajectories: accuracy {:.3}, mean nomination {:.3} (defaults: {:.3}, {:.3})",
+                    c.trajectories,
+                    c.loo_accuracy,
+                    c.loo_mean_nomination_fraction,
+                    c.default_loo_accuracy,
+                    c.default_loo_mean_nomination_fraction
+                ),
+                None => String::new(),
+            }
+        );
+        Ok(())
+    }
+}

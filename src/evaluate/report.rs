@@ -1,0 +1,282 @@
+//! The full evaluation of a fitted model on labelled test trajectories: classification
+//! (SPEC 7), one-step velocity error and the rollout's final-pose error after nomination.
+//!
+//! - velocity RMSE in `d_mag` (paper: 0.0029): for every sample after nomination, `d_mag`
+//!   between the true next pose and the pose reached by applying the nominated GP's predicted
+//!   velocity for the true sample period to the true pose;
+//! - final pose error: the rollout from the pose at nomination over the phase-estimated horizon,
+//!   its last pose against the true final pose (position in metres, rotation in degrees), next
+//!   to the spread of the true condition's training final poses.
+
+use serde::{Deserialize, Serialize};
+
+use super::folds::split;
+use super::{ConditionMetrics, ReplayOutcome, Timing, classification_metrics, replay, timing};
+use crate::classify::{DecisionParams, Similarity};
+use crate::dataset::TrainingSet;
+use crate::geometry::{PackedPose, Pose, d_mag, rollout_step};
+use crate::model::{Model, ModelError, ModelOptions, PoseSpread, rotation_error_deg};
+use crate::predict::{RolloutScratch, StdStride, rollout_into};
+
+/// Settings an evaluation ran with.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Settings {
+    /// Kernel of each condition's GP (`auto` resolves per condition).
+    pub kernel: Vec<String>,
+    pub similarity: Similarity,
+    /// Decision thresholds of the (first) model evaluated.
+    pub thresholds: DecisionParams,
+    /// Whether the thresholds were chosen by leave-one-out calibration.
+    pub calibrated: bool,
+    pub max_points: Option<usize>,
+    /// Cross-validation only: number of folds, seed, and each fold model's thresholds.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub folds: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    #[serde(skip_serializing_if = "Vec::is_empty", default)]
+    pub fold_thresholds: Vec<DecisionParams>,
+}
+
+/// What `handover evaluate --json` prints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    pub n_test: usize,
+    pub accuracy: f64,
+    pub mean_nomination_fraction: f64,
+    pub accuracy_at: std::collections::BTreeMap<String, f64>,
+    pub nominated_fraction: f64,
+    pub nomination_precision: f64,
+    /// `None` when nothing was nominated.
+    pub velocity_rmse_dmag: Option<f64>,
+    pub final_position_error_m: Option<f64>,
+    pub final_rotation_error_deg: Option<f64>,
+    /// Mean training final-pose spread of the test trajectories' true conditions.
+    pub final_pose_spread: PoseSpread,
+    /// Fitting wall time (mean over folds in cross-validation); 0 for a model read from disk.
+    pub fit_seconds: f64,
+    pub classify_us_per_sample: Timing,
+    pub per_condition: Vec<ConditionMetrics>,
+    pub settings: Settings,
+}
+
+/// A test set that cannot be evaluated against a model.
+#[derive(Debug, thiserror::Error)]
+pub enum EvaluateError {
+    #[error(
+        "test condition {label:?} (at /conditions/{index}/label) is not in the model; the model has {known:?}"
+    )]
+    UnknownLabel {
+        label: String,
+        index: usize,
+        known: Vec<String>,
+    },
+    #[error("the test set has no trajectories")]
+    Empty,
+    #[error(
+        "cross-validation needs 2 to {max} folds (the smallest condition has {max} trajectories), got {folds}"
+    )]
+    Folds { folds: usize, max: usize },
+    #[error("fold {fold}: {source}")]
+    Fit {
+        fold: usize,
+        #[source]
+        source: ModelError,
+    },
+}
+
+/// Collects replays and errors over one or several (model, test set) pairs.
+#[derive(Debug, Default)]
+pub struct Accumulator {
+    labels: Vec<String>,
+    outcomes: Vec<ReplayOutcome>,
+    sq_err: f64,
+    n_err: usize,
+    pos_err: f64,
+    rot_err: f64,
+    n_final: usize,
+    spread_pos: f64,
+    spread_rot: f64,
+    fit_seconds: Vec<f64>,
+    thresholds: Vec<DecisionParams>,
+    first: Option<(Vec<String>, Similarity, bool, Option<usize>)>,
+}
+
+impl Accumulator {
+    /// Replays every trajectory of `test` through `model`'s classifier with `params`; records
+    /// the one-step velocity error after nomination and the rollout's final-pose error.
+    pub fn add(
+        &mut self,
+        model: &Model,
+        test: &TrainingSet,
+        params: DecisionParams,
+    ) -> Result<(), EvaluateError> {
+        let classifier = model.classifier();
+        let known = model.labels();
+        if self.first.is_none() {
+            self.labels = known.clone();
+            self.first = Some((
+                model
+                    .conditions
+                    .iter()
+                    .map(|c| c.gp.kernel.name().to_string())
+                    .collect(),
+                model.options.similarity,
+                model.calibration.is_some(),
+                model.options.fit.max_points,
+            ));
+        }
+        let mut truths = Vec::new();
+        for (index, c) in test.conditions.iter().enumerate() {
+            let unknown = || EvaluateError::UnknownLabel {
+                label: c.label.clone(),
+                index,
+                known: known.clone(),
+            };
+            let truth = model.condition_index(&c.label).ok_or_else(unknown)?;
+            // Outcomes are kept in the first model's label order.
+            self.labels
+                .iter()
+                .position(|l| *l == c.label)
+                .ok_or_else(unknown)?;
+            truths.push(truth);
+        }
+        let to_global = |i: usize| self.labels.iter().position(|l| *l == known[i]).unwrap_or(i);
+        let mut rollout = Vec::new();
+        for (c, &truth) in test.conditions.iter().zip(&truths) {
+            for traj in &c.trajectories {
+                let packed: Vec<PackedPose> = traj.poses.iter().map(Pose::packed).collect();
+                let mut outcome = replay(&classifier, params, &traj.t, &packed, truth);
+                let spread = model.conditions[truth].final_pose_spread;
+                self.spread_pos += spread.position_m;
+                self.spread_rot += spread.rotation_deg;
+                if let (Some((nominated, step)), Some(horizon)) =
+                    (outcome.nomination, outcome.nomination_horizon)
+                {
+                    let gp = &model.conditions[nominated].gp;
+                    let mut scratch = gp.scratch();
+                    let mut mean = [0.0; 6];
+                    for k in step - 1..traj.poses.len() - 1 {
+                        gp.predict_mean_into(&packed[k], &mut scratch, &mut mean);
+                        let reached =
+                            rollout_step(&traj.poses[k], &mean, traj.t[k + 1] - traj.t[k]);
+                        self.sq_err += d_mag(&reached, &traj.poses[k + 1]).powi(2);
+                        self.n_err += 1;
+                    }
+                    let mut rollout_scratch = RolloutScratch::new(gp);
+                    let start = traj.poses[step - 1];
+                    rollout_into(
+                        gp,
+                        &start,
+                        traj.t[step - 1],
+                        horizon,
+                        StdStride(0),
+                        &mut rollout_scratch,
+                        &mut rollout,
+                    );
+                    let predicted = rollout.last().map_or(start, |p| p.pose());
+                    let truth_final = traj.poses[traj.poses.len() - 1];
+                    self.pos_err += (predicted.position - truth_final.position).norm();
+                    self.rot_err +=
+                        rotation_error_deg(&predicted.orientation, &truth_final.orientation);
+                    self.n_final += 1;
+                }
+                outcome.truth = to_global(outcome.truth);
+                outcome.answer = to_global(outcome.answer);
+                outcome.answers_at = outcome.answers_at.map(to_global);
+                outcome.nomination = outcome.nomination.map(|(n, s)| (to_global(n), s));
+                self.outcomes.push(outcome);
+            }
+        }
+        self.fit_seconds.push(model.fit_seconds);
+        self.thresholds.push(params);
+        Ok(())
+    }
+
+    /// The report over everything added.
+    pub fn report(self) -> Result<Report, EvaluateError> {
+        let Some((kernel, similarity, calibrated, max_points)) = self.first else {
+            return Err(EvaluateError::Empty);
+        };
+        if self.outcomes.is_empty() {
+            return Err(EvaluateError::Empty);
+        }
+        let n = self.outcomes.len() as f64;
+        let metrics = classification_metrics(&self.outcomes, &self.labels);
+        let mean_or_none = |sum: f64, count: usize| (count > 0).then(|| sum / count as f64);
+        Ok(Report {
+            n_test: metrics.n_test,
+            accuracy: metrics.accuracy,
+            mean_nomination_fraction: metrics.mean_nomination_fraction,
+            accuracy_at: metrics.accuracy_at,
+            nominated_fraction: metrics.nominated_fraction,
+            nomination_precision: metrics.nomination_precision,
+            velocity_rmse_dmag: mean_or_none(self.sq_err, self.n_err).map(f64::sqrt),
+            final_position_error_m: mean_or_none(self.pos_err, self.n_final),
+            final_rotation_error_deg: mean_or_none(self.rot_err, self.n_final),
+            final_pose_spread: PoseSpread {
+                position_m: self.spread_pos / n,
+                rotation_deg: self.spread_rot / n,
+            },
+            fit_seconds: self.fit_seconds.iter().sum::<f64>() / self.fit_seconds.len() as f64,
+            classify_us_per_sample: timing(&self.outcomes),
+            per_condition: metrics.per_condition,
+            settings: Settings {
+                kernel,
+                similarity,
+                thresholds: self.thresholds[0],
+                calibrated,
+                max_points,
+                folds: None,
+                seed: None,
+                fold_thresholds: Vec::new(),
+            },
+        })
+    }
+}
+
+/// Evaluates one fitted model on a labelled test set with decision parameters `params`.
+pub fn evaluate(
+    model: &Model,
+    test: &TrainingSet,
+    params: DecisionParams,
+) -> Result<Report, EvaluateError> {
+    let mut acc = Accumulator::default();
+    acc.add(model, test, params)?;
+    acc.report()
+}
+
+/// Seeded `folds`-fold cross-validation by trajectory, stratified by condition: fits a model
+/// with `options` on each training part (calibrating it if asked) and evaluates it on the
+/// held-out part with its own thresholds. `progress` gets `(fold, folds)` as each fold starts.
+pub fn cross_validate(
+    set: &TrainingSet,
+    options: &ModelOptions,
+    folds: usize,
+    seed: u64,
+    progress: &dyn Fn(usize, usize),
+) -> Result<Report, EvaluateError> {
+    let max = set
+        .conditions
+        .iter()
+        .map(|c| c.trajectories.len())
+        .min()
+        .unwrap_or(0);
+    if folds < 2 || folds > max {
+        return Err(EvaluateError::Folds { folds, max });
+    }
+    let mut acc = Accumulator::default();
+    for fold in 0..folds {
+        progress(fold, folds);
+        let (train, test) = split(set, folds, fold, seed);
+        let model = Model::fit(&train, &set.name, options.clone(), &|_| {})
+            .map_err(|source| EvaluateError::Fit { fold, source })?;
+        acc.add(&model, &test, model.options.decision)?;
+    }
+    let thresholds = acc.thresholds.clone();
+    let mut report = acc.report()?;
+    report.settings.folds = Some(folds);
+    report.settings.seed = Some(seed);
+    report.settings.fold_thresholds = thresholds;
+    Ok(report)
+}

@@ -1,0 +1,243 @@
+//! A fitted model: one GP per condition (section II), the classifier's training poses and
+//! kernel (section III), the decision parameters and the similarity, in one versioned file.
+
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::classify::{Classifier, ConditionIndex, DecisionParams, Similarity, TrajectoryIndex};
+use crate::dataset::{Condition, TrainingSet};
+use crate::evaluate::calibrate::{Calibration, calibrate};
+use crate::geometry::{PackedPose, Pose, d_arc};
+use crate::gp::{ConditionGp, FitOptions, GpError, Hyperparameters, KernelKind, fit_conditions};
+
+/// Version of the model file format; a file of another version is refused with a clear error.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// Spread of a condition's training final poses: mean distance to their centroid (metres) and
+/// mean rotation angle to their mean orientation (degrees). The yardstick of the paper's
+/// "within the normal variation of human movement".
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PoseSpread {
+    pub position_m: f64,
+    pub rotation_deg: f64,
+}
+
+/// One condition of a fitted model.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ConditionModel {
+    pub label: String,
+    pub gp: ConditionGp,
+    /// Kernel and hyperparameters the paper similarity uses (SPEC 6 step 2).
+    pub classifier_kernel: KernelKind,
+    pub classifier_hyper: Hyperparameters,
+    pub final_pose_spread: PoseSpread,
+    pub trajectory_ids: Vec<String>,
+    /// Training poses `[w, x, y, z, px, py, pz]` per trajectory, for the closest-pose search.
+    pub trajectories: Vec<Vec<PackedPose>>,
+    /// Time stamps of those poses (seconds), for the kinematic similarity's velocities.
+    pub times: Vec<Vec<f64>>,
+}
+
+/// Everything that decides how a model is fitted and classifies.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ModelOptions {
+    pub fit: FitOptions,
+    pub similarity: Similarity,
+    /// Decision defaults of the model's sessions (after calibration: the chosen ones).
+    pub decision: DecisionParams,
+    /// Choose `decision` by leave-one-trajectory-out on the training set
+    /// ([`crate::evaluate::calibrate`]).
+    pub calibrate: bool,
+}
+
+impl Default for ModelOptions {
+    fn default() -> Self {
+        Self {
+            fit: FitOptions::default(),
+            similarity: Similarity::KINEMATIC_DEFAULT,
+            decision: DecisionParams::default(),
+            calibrate: true,
+        }
+    }
+}
+
+/// A fitted model as stored on disk and served.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Model {
+    pub format_version: u32,
+    pub name: String,
+    pub training_set: String,
+    pub options: ModelOptions,
+    /// Wall time of the GP fits and, when asked for, the calibration.
+    pub fit_seconds: f64,
+    /// What calibration chose, when `options.calibrate` was set and possible.
+    pub calibration: Option<Calibration>,
+    pub conditions: Vec<ConditionModel>,
+}
+
+/// Why a model could not be fitted or read.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error(transparent)]
+    Gp(#[from] GpError),
+    #[error(
+        "model file format version {found} is not supported (this build reads {FORMAT_VERSION})"
+    )]
+    Version { found: u32 },
+    #[error("model file is not valid: {0}")]
+    Parse(#[from] serde_json::Error),
+}
+
+impl Model {
+    /// Fits every condition's GP (in parallel) and indexes the training poses.
+    pub fn fit(
+        set: &TrainingSet,
+        name: &str,
+        options: ModelOptions,
+        progress: &(dyn Fn(f64) + Sync),
+    ) -> Result<Self, ModelError> {
+        let start = Instant::now();
+        let gps = fit_conditions(set, &options.fit, progress)?;
+        let conditions = set
+            .conditions
+            .iter()
+            .zip(gps)
+            .map(|(c, gp)| ConditionModel {
+                label: c.label.clone(),
+                classifier_kernel: gp.kernel,
+                classifier_hyper: gp.classifier_hyper(),
+                final_pose_spread: final_pose_spread(c),
+                trajectory_ids: c.trajectories.iter().map(|t| t.id.clone()).collect(),
+                trajectories: c
+                    .trajectories
+                    .iter()
+                    .map(|t| t.poses.iter().map(Pose::packed).collect())
+                    .collect(),
+                times: c.trajectories.iter().map(|t| t.t.clone()).collect(),
+                gp,
+            })
+            .collect();
+        let mut model = Self {
+            format_version: FORMAT_VERSION,
+            name: name.to_string(),
+            training_set: set.name.clone(),
+            options,
+            fit_seconds: 0.0,
+            calibration: None,
+            conditions,
+        };
+        if model.options.calibrate {
+            let indexes = model.condition_indexes();
+            model.calibration =
+                calibrate(&indexes, model.options.similarity, model.options.decision);
+            if let Some(c) = &model.calibration {
+                model.options.decision = c.params;
+            }
+        }
+        model.fit_seconds = start.elapsed().as_secs_f64();
+        Ok(model)
+    }
+
+    /// Reads a model file, refusing other format versions before decoding the rest.
+    pub fn from_json(bytes: &[u8]) -> Result<Self, ModelError> {
+        #[derive(Deserialize)]
+        struct Header {
+            format_version: u32,
+        }
+        let header: Header = serde_json::from_slice(bytes)?;
+        if header.format_version != FORMAT_VERSION {
+            return Err(ModelError::Version {
+                found: header.format_version,
+            });
+        }
+        Ok(serde_json::from_slice(bytes)?)
+    }
+
+    pub fn labels(&self) -> Vec<String> {
+        self.conditions.iter().map(|c| c.label.clone()).collect()
+    }
+
+    /// Index of a condition by label.
+    pub fn condition_index(&self, label: &str) -> Option<usize> {
+        self.conditions.iter().position(|c| c.label == label)
+    }
+
+    /// The streaming classifier of this model.
+    pub fn classifier(&self) -> Classifier {
+        Classifier::new(
+            self.condition_indexes(),
+            self.options.similarity,
+            self.options.decision,
+        )
+    }
+
+    /// The classifier's view of each condition: training poses and classifier kernel.
+    pub fn condition_indexes(&self) -> Vec<ConditionIndex> {
+        self.conditions
+            .iter()
+            .map(|c| ConditionIndex {
+                label: c.label.clone(),
+                trajectories: c
+                    .trajectories
+                    .iter()
+                    .zip(&c.times)
+                    .map(|(p, t)| TrajectoryIndex::with_times(p.clone(), t.clone()))
+                    .collect(),
+                kernel: c.classifier_kernel,
+                hyper: c.classifier_hyper,
+            })
+            .collect()
+    }
+}
+
+/// Spread of a condition's final poses (see [`PoseSpread`]).
+pub fn final_pose_spread(condition: &Condition) -> PoseSpread {
+    let finals: Vec<Pose> = condition
+        .trajectories
+        .iter()
+        .filter_map(|t| t.poses.last().copied())
+        .collect();
+    let n = finals.len().max(1) as f64;
+    let centroid = finals
+        .iter()
+        .map(|p| p.position)
+        .sum::<nalgebra::Vector3<f64>>()
+        / n;
+    // Mean orientation: the normalised sum of quaternions brought onto one hemisphere
+    // (the chordal L2 mean; adequate for the small spreads of one condition).
+    let reference = finals
+        .first()
+        .map_or(nalgebra::UnitQuaternion::identity(), |p| p.orientation);
+    let mut sum = nalgebra::Vector4::zeros();
+    for p in &finals {
+        let s = if reference.coords.dot(&p.orientation.coords) < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        sum += p.orientation.coords * s;
+    }
+    let mean = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::from(sum));
+    PoseSpread {
+        position_m: finals
+            .iter()
+            .map(|p| (p.position - centroid).norm())
+            .sum::<f64>()
+            / n,
+        rotation_deg: finals
+            .iter()
+            .map(|p| rotation_error_deg(&p.orientation, &mean))
+            .sum::<f64>()
+            / n,
+    }
+}
+
+/// Rotation angle between two orientations in degrees (`2 d_arc`).
+pub fn rotation_error_deg(
+    a: &nalgebra::UnitQuaternion<f64>,
+    b: &nalgebra::UnitQuaternion<f64>,
+) -> f64 {
+    (2.0 * d_arc(a, b)).to_degrees()
+}

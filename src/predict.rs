@@ -1,0 +1,84 @@
+//! Trajectory prediction after nomination: roll the nominated condition's GP out from the
+//! current pose (SPEC 4 rollout step, SPEC 6 horizon).
+//!
+//! `q_k+1 = Pi_qk(v_rot dt)`, `p_k+1 = p_k + v_trans dt` with `v` the GP's predictive mean at
+//! the current rolled-out pose and `dt` the condition's median sample period. Each predicted
+//! pose carries the predictive standard deviation of the six velocities at the pose it was
+//! reached from (latent, i.e. without `sigma_n`).
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{Pose, rollout_step};
+use crate::gp::{ConditionGp, PredictScratch, Prediction};
+
+/// One predicted pose.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PredictedPose {
+    /// Seconds, on the stream's clock.
+    pub t: f64,
+    pub position: [f64; 3],
+    pub orientation: [f64; 4],
+    /// Predictive std of `[rot x, rot y, rot z, trans x, trans y, trans z]` velocity (per second).
+    pub velocity_std: [f64; 6],
+}
+
+impl PredictedPose {
+    pub fn pose(&self) -> Pose {
+        Pose::from_arrays(self.position, self.orientation)
+    }
+}
+
+/// How variances are computed along a rollout: every step costs `O(n^2)` per output, so a
+/// long horizon may take them every `stride` steps and carry the last value in between.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StdStride(pub usize);
+
+/// Reusable buffers for [`rollout_into`].
+#[derive(Debug, Clone)]
+pub struct RolloutScratch {
+    gp: PredictScratch,
+    prediction: Prediction,
+}
+
+impl RolloutScratch {
+    pub fn new(gp: &ConditionGp) -> Self {
+        Self {
+            gp: gp.scratch(),
+            prediction: Prediction::default(),
+        }
+    }
+}
+
+/// Rolls `gp` out for `horizon` steps from `start` at time `t0`, appending to `out` (cleared
+/// first). With `std_stride = StdStride(k)`, variances are computed at every `k`-th step
+/// (`k = 0`: never, std reported as 0). Allocates nothing when `out` has capacity.
+pub fn rollout_into(
+    gp: &ConditionGp,
+    start: &Pose,
+    t0: f64,
+    horizon: usize,
+    std_stride: StdStride,
+    scratch: &mut RolloutScratch,
+    out: &mut Vec<PredictedPose>,
+) {
+    out.clear();
+    let dt = gp.dt;
+    let mut pose = *start;
+    let mut std = [0.0; 6];
+    for k in 0..horizon {
+        let x = pose.packed();
+        if std_stride.0 > 0 && k % std_stride.0 == 0 {
+            gp.predict_into(&x, &mut scratch.gp, &mut scratch.prediction);
+            std = scratch.prediction.variance.map(f64::sqrt);
+        } else {
+            gp.predict_mean_into(&x, &mut scratch.gp, &mut scratch.prediction.mean);
+        }
+        pose = rollout_step(&pose, &scratch.prediction.mean, dt);
+        out.push(PredictedPose {
+            t: t0 + (k + 1) as f64 * dt,
+            position: pose.position_array(),
+            orientation: pose.orientation_array(),
+            velocity_std: std,
+        });
+    }
+}
