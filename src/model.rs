@@ -241,3 +241,70 @@ pub fn rotation_error_deg(
 ) -> f64 {
     (2.0 * d_arc(a, b)).to_degrees()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::synth::{SynthOptions, generate};
+
+    fn small_model() -> (TrainingSet, Model) {
+        let set = TrainingSet::from_doc(generate(&SynthOptions {
+            seed: 3,
+            conditions: 2,
+            trajectories: 3,
+            rate_hz: 60.0,
+        }))
+        .unwrap();
+        let mut options = ModelOptions::default();
+        options.fit.max_points = Some(120);
+        options.fit.hyper_points = Some(60);
+        let model = Model::fit(&set, "small", options, &|_| {}).unwrap();
+        (set, model)
+    }
+
+    #[test]
+    fn a_model_file_reads_back_to_the_same_predictions_and_thresholds() {
+        let (set, model) = small_model();
+        let bytes = serde_json::to_vec(&model).unwrap();
+        let back = Model::from_json(&bytes).unwrap();
+        assert_eq!(back.options, model.options);
+        assert_eq!(back.calibration, model.calibration);
+        let x = set.conditions[1].trajectories[0].poses[40].packed();
+        for (a, b) in model.conditions.iter().zip(&back.conditions) {
+            assert_eq!(a.gp.predict(&x), b.gp.predict(&x));
+            assert_eq!(a.final_pose_spread, b.final_pose_spread);
+        }
+    }
+
+    #[test]
+    fn a_model_file_of_another_format_version_is_refused_by_number() {
+        let (_, model) = small_model();
+        let mut value = serde_json::to_value(&model).unwrap();
+        value["format_version"] = 99.into();
+        let err = Model::from_json(&serde_json::to_vec(&value).unwrap()).unwrap_err();
+        assert!(matches!(err, ModelError::Version { found: 99 }), "{err}");
+        assert!(err.to_string().contains("99"));
+    }
+
+    #[test]
+    fn the_final_pose_spread_is_the_mean_distance_to_the_centroid() {
+        let mut set = small_model().0;
+        let c = &mut set.conditions[0];
+        c.trajectories.truncate(2);
+        let ends = [[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]];
+        for (t, end) in c.trajectories.iter_mut().zip(ends) {
+            let last = t.poses.len() - 1;
+            t.poses[last].position = nalgebra::Vector3::from(end);
+            t.poses[last].orientation = nalgebra::UnitQuaternion::identity();
+        }
+        c.trajectories[1].poses.last_mut().unwrap().orientation =
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, 0.2);
+        let spread = final_pose_spread(c);
+        approx::assert_relative_eq!(spread.position_m, 0.1, max_relative = 1e-12);
+        approx::assert_relative_eq!(
+            spread.rotation_deg,
+            0.1f64.to_degrees(),
+            max_relative = 1e-9
+        );
+    }
+}

@@ -116,3 +116,59 @@ impl History {
         velocity(&self.poses[i % HISTORY], pose, t - self.times[i % HISTORY])
     }
 }
+
+#[cfg(test)]
+#[allow(clippy::float_cmp)] // exact equality is the property under test
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn pose(k: usize) -> PackedPose {
+        let a = 0.01 * k as f64;
+        let (s, c) = (0.5 * a).sin_cos();
+        [c, 0.0, 0.0, s, 0.3 * a, 0.1 * a * a, 1.0]
+    }
+
+    #[test]
+    fn a_constant_motion_has_its_velocity_in_half_angles_and_metres_per_second() {
+        // 0.01 rad of rotation about z and 3 mm of x per sample at 100 Hz.
+        let poses: Vec<PackedPose> = (0..50)
+            .map(|k| {
+                let mut p = pose(k);
+                p[5] = 0.0;
+                p
+            })
+            .collect();
+        let t: Vec<f64> = (0..50).map(|k| k as f64 / 100.0).collect();
+        let v = trajectory_velocities(&poses, &t, 0.1);
+        approx::assert_relative_eq!(v[30][2], 0.5, max_relative = 1e-9);
+        approx::assert_relative_eq!(v[30][3], 0.3, max_relative = 1e-9);
+        assert_eq!(v[0], [0.0; 6]);
+    }
+
+    proptest! {
+        /// The stream's ring gives exactly the velocities of the whole-trajectory rule, also
+        /// once it has wrapped and for irregular time stamps.
+        #[test]
+        fn the_streamed_velocity_equals_the_training_rule(
+            gaps in proptest::collection::vec(1e-4..0.02f64, 1..900),
+            lag in 0.001..0.3f64,
+        ) {
+            let mut t = vec![0.0];
+            for g in &gaps {
+                t.push(t[t.len() - 1] + g);
+            }
+            let poses: Vec<PackedPose> = (0..t.len()).map(pose).collect();
+            let expected = trajectory_velocities(&poses, &t, lag);
+            let mut history = History::default();
+            for (k, (p, &tk)) in poses.iter().zip(&t).enumerate() {
+                let got = history.push(p, tk, lag);
+                // Beyond the ring's span the oldest kept sample stands in.
+                let span_ok = k < HISTORY || t[k] - t[k + 1 - HISTORY] >= lag;
+                if span_ok {
+                    prop_assert_eq!(got, expected[k], "sample {}", k);
+                }
+            }
+        }
+    }
+}

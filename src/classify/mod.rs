@@ -386,6 +386,8 @@ impl Classifier {
         }
         stream.scores.copy_from_slice(&stream.probabilities);
         let sharpness = stream.rules.params().sharpness;
+        // Exactly 1 keeps eq. 12's arithmetic untouched.
+        #[allow(clippy::float_cmp)]
         if sharpness != 1.0 {
             sharpen(
                 &stream.log_scores,

@@ -183,6 +183,7 @@ impl TrajectoryIndex {
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp)] // exact equality is the property under test
 mod tests {
     use super::*;
     use crate::geometry::Pose;

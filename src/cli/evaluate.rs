@@ -160,6 +160,15 @@ pub fn table(r: &Report) -> String {
         r.final_pose_spread.position_m,
         r.final_pose_spread.rotation_deg
     );
+    let _ = write!(
+        s,
+        "final position error if the hand stood still {} m; rollout refreshed at:",
+        opt(r.stand_still_position_error_m, 3)
+    );
+    for (f, e) in &r.final_position_error_at {
+        let _ = write!(s, "  {f}: {}", opt(*e, 3));
+    }
+    let _ = writeln!(s);
     let _ = writeln!(
         s,
         "fit {:.1} s  classify per sample: median {:.1} us, p99 {:.1} us",

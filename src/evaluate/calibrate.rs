@@ -209,3 +209,140 @@ pub fn calibrate(
         candidates: candidates.len(),
     })
 }
+
+#[cfg(test)]
+#[allow(clippy::float_cmp)] // exact equality is the property under test
+mod tests {
+    use super::*;
+    use crate::classify::Decision;
+    use crate::dataset::TrainingSet;
+    use crate::dataset::synth::{SynthOptions, generate};
+    use crate::gp::{Hyperparameters, KernelKind};
+
+    fn conditions(similarity_seed: u64) -> Vec<ConditionIndex> {
+        let set = TrainingSet::from_doc(generate(&SynthOptions {
+            seed: similarity_seed,
+            conditions: 4,
+            trajectories: 4,
+            rate_hz: 120.0,
+        }))
+        .unwrap();
+        let hyper = Hyperparameters {
+            sigma_f: 1.0,
+            length_rot: 0.3,
+            length_pos: 0.3,
+            sigma_n: 0.05,
+        };
+        set.conditions
+            .iter()
+            .map(|c| ConditionIndex::from_condition(c, KernelKind::Product, hyper))
+            .collect()
+    }
+
+    /// The live classifier on held-out trajectory `(n, j)`: answer and nomination step.
+    fn live(
+        all: &[ConditionIndex],
+        n: usize,
+        j: usize,
+        similarity: Similarity,
+        params: DecisionParams,
+    ) -> (usize, Option<usize>) {
+        let mut rest = all.to_vec();
+        let held = rest[n].trajectories.remove(j);
+        let classifier = Classifier::new(rest, similarity, params);
+        let mut stream = classifier.stream(params);
+        let mut out = Vec::new();
+        let mut nominated = None;
+        for (k, (pose, &t)) in held.poses().iter().zip(held.times()).enumerate() {
+            classifier.update(&mut stream, pose, t, &mut out);
+            if out.iter().any(|d| matches!(d, Decision::Nominated { .. })) {
+                nominated = Some(k + 1);
+            }
+        }
+        (stream.rules().answer(), nominated)
+    }
+
+    #[test]
+    fn re_running_the_rules_on_recorded_scores_reproduces_the_live_stream() {
+        let all = conditions(5);
+        let sharp = DecisionParams {
+            warmup: 5,
+            theta_elim: 0.05,
+            rho_elim: 0.3,
+            theta_nom: 0.75,
+            rho_nom: 3.0,
+            window: 10,
+            sharpness: 4.0,
+        };
+        let mut nominations = 0;
+        for similarity in [
+            Similarity::Nearest,
+            Similarity::KINEMATIC_DEFAULT,
+            Similarity::Softmax { temperature: 0.02 },
+        ] {
+            let recordings = record_leave_one_out(&all, similarity);
+            assert_eq!(recordings.len(), 16);
+            for params in [DecisionParams::default(), sharp] {
+                let mut i = 0;
+                for (n, c) in all.iter().enumerate() {
+                    for j in 0..c.trajectories.len() {
+                        let r = &recordings[i];
+                        i += 1;
+                        assert_eq!(r.truth, n);
+                        let sim = simulate(r, all.len(), params);
+                        let (answer, step) = live(&all, n, j, similarity, params);
+                        assert_eq!(
+                            (sim.answer, sim.nomination_step),
+                            (answer, step),
+                            "{similarity:?} {params:?} trajectory {n}/{j}"
+                        );
+                        nominations += step.is_some() as usize;
+                    }
+                }
+            }
+        }
+        assert!(nominations > 0, "the comparison must cover nominations");
+    }
+
+    #[test]
+    fn calibration_is_never_worse_than_the_defaults_and_stores_what_it_chose() {
+        let all = conditions(6);
+        let c = calibrate(
+            &all,
+            Similarity::KINEMATIC_DEFAULT,
+            DecisionParams::default(),
+        )
+        .expect("four conditions of four trajectories");
+        assert_eq!(c.trajectories, 16);
+        assert_eq!(c.candidates, grid(DecisionParams::default()).len());
+        assert!(c.loo_accuracy >= c.default_loo_accuracy);
+        if c.loo_accuracy == c.default_loo_accuracy {
+            assert!(c.loo_mean_nomination_fraction <= c.default_loo_mean_nomination_fraction);
+        }
+        let recordings = record_leave_one_out(&all, Similarity::KINEMATIC_DEFAULT);
+        assert_eq!(
+            score(&recordings, all.len(), c.params),
+            (c.loo_accuracy, c.loo_mean_nomination_fraction)
+        );
+        // Nothing beats the choice on both counts.
+        for p in grid(DecisionParams::default()) {
+            let (acc, frac) = score(&recordings, all.len(), p);
+            assert!(
+                acc < c.loo_accuracy
+                    || (acc == c.loo_accuracy && frac >= c.loo_mean_nomination_fraction),
+                "{p:?} scores {acc}, {frac}"
+            );
+        }
+    }
+
+    #[test]
+    fn one_condition_or_single_trajectories_leave_nothing_to_calibrate() {
+        let all = conditions(7);
+        assert!(calibrate(&all[..1], Similarity::Nearest, DecisionParams::default()).is_none());
+        let mut single = all.clone();
+        for c in &mut single {
+            c.trajectories.truncate(1);
+        }
+        assert!(calibrate(&single, Similarity::Nearest, DecisionParams::default()).is_none());
+    }
+}

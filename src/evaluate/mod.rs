@@ -35,6 +35,8 @@ pub struct ReplayOutcome {
     pub nomination_horizon: Option<usize>,
     /// Answer after `ceil(f T)` samples for each of [`FRACTIONS`].
     pub answers_at: [usize; 5],
+    /// Rollout horizon after `ceil(f T)` samples, when nominated by then.
+    pub horizons_at: [Option<usize>; 5],
     /// Final answer: the nominated condition, else the integral's argmax over the whole trajectory.
     pub answer: usize,
     /// Wall time of each `Classifier::update` call, in nanoseconds.
@@ -60,6 +62,7 @@ pub fn replay(
     let len = poses.len();
     let checkpoints = FRACTIONS.map(|f| ((f * len as f64).ceil() as usize).clamp(1, len));
     let mut answers_at = [0; 5];
+    let mut horizons_at = [None; 5];
     let mut stream = classifier.stream(params);
     let mut decisions: Vec<Decision> = Vec::with_capacity(classifier.conditions().len() + 1);
     let mut nomination = None;
@@ -78,6 +81,7 @@ pub fn replay(
         for (c, &at) in checkpoints.iter().enumerate() {
             if at == k + 1 {
                 answers_at[c] = stream.rules().answer();
+                horizons_at[c] = stream.nominated().map(|n| classifier.horizon(&stream, n));
             }
         }
     }
@@ -87,6 +91,7 @@ pub fn replay(
         nomination,
         nomination_horizon,
         answers_at,
+        horizons_at,
         answer: stream.rules().answer(),
         update_ns,
     }

@@ -11,7 +11,9 @@
 use serde::{Deserialize, Serialize};
 
 use super::folds::split;
-use super::{ConditionMetrics, ReplayOutcome, Timing, classification_metrics, replay, timing};
+use super::{
+    ConditionMetrics, FRACTIONS, ReplayOutcome, Timing, classification_metrics, replay, timing,
+};
 use crate::classify::{DecisionParams, Similarity};
 use crate::dataset::TrainingSet;
 use crate::geometry::{PackedPose, Pose, d_mag, rollout_step};
@@ -51,6 +53,12 @@ pub struct Report {
     pub velocity_rmse_dmag: Option<f64>,
     pub final_position_error_m: Option<f64>,
     pub final_rotation_error_deg: Option<f64>,
+    /// The same position error for the prediction "the hand stays at its pose at nomination",
+    /// the yardstick a rollout has to beat.
+    pub stand_still_position_error_m: Option<f64>,
+    /// Final position error of the rollout refreshed after `ceil(f T)` samples (trajectories
+    /// nominated by then), keys as in `accuracy_at`.
+    pub final_position_error_at: std::collections::BTreeMap<String, Option<f64>>,
     /// Mean training final-pose spread of the test trajectories' true conditions.
     pub final_pose_spread: PoseSpread,
     /// Fitting wall time (mean over folds in cross-validation); 0 for a model read from disk.
@@ -95,6 +103,10 @@ pub struct Accumulator {
     pos_err: f64,
     rot_err: f64,
     n_final: usize,
+    /// Position error of "the hand stays where it is at nomination".
+    still_err: f64,
+    /// Position error sum and count of the rollout refreshed at each of [`FRACTIONS`].
+    refreshed: [(f64, usize); 5],
     spread_pos: f64,
     spread_rot: f64,
     fit_seconds: Vec<f64>,
@@ -164,22 +176,35 @@ impl Accumulator {
                         self.n_err += 1;
                     }
                     let mut rollout_scratch = RolloutScratch::new(gp);
-                    let start = traj.poses[step - 1];
-                    rollout_into(
-                        gp,
-                        &start,
-                        traj.t[step - 1],
-                        horizon,
-                        StdStride(0),
-                        &mut rollout_scratch,
-                        &mut rollout,
-                    );
-                    let predicted = rollout.last().map_or(start, |p| p.pose());
                     let truth_final = traj.poses[traj.poses.len() - 1];
+                    let mut final_of = |from: usize, horizon: usize| {
+                        let start = traj.poses[from];
+                        rollout_into(
+                            gp,
+                            &start,
+                            traj.t[from],
+                            horizon,
+                            StdStride(0),
+                            &mut rollout_scratch,
+                            &mut rollout,
+                        );
+                        rollout.last().map_or(start, |p| p.pose())
+                    };
+                    let predicted = final_of(step - 1, horizon);
                     self.pos_err += (predicted.position - truth_final.position).norm();
                     self.rot_err +=
                         rotation_error_deg(&predicted.orientation, &truth_final.orientation);
+                    self.still_err += (traj.poses[step - 1].position - truth_final.position).norm();
                     self.n_final += 1;
+                    let len = traj.poses.len();
+                    for (c, f) in FRACTIONS.iter().enumerate() {
+                        if let Some(h) = outcome.horizons_at[c] {
+                            let at = ((f * len as f64).ceil() as usize).clamp(1, len);
+                            let p = final_of(at - 1, h);
+                            self.refreshed[c].0 += (p.position - truth_final.position).norm();
+                            self.refreshed[c].1 += 1;
+                        }
+                    }
                 }
                 outcome.truth = to_global(outcome.truth);
                 outcome.answer = to_global(outcome.answer);
@@ -214,6 +239,12 @@ impl Accumulator {
             velocity_rmse_dmag: mean_or_none(self.sq_err, self.n_err).map(f64::sqrt),
             final_position_error_m: mean_or_none(self.pos_err, self.n_final),
             final_rotation_error_deg: mean_or_none(self.rot_err, self.n_final),
+            stand_still_position_error_m: mean_or_none(self.still_err, self.n_final),
+            final_position_error_at: FRACTIONS
+                .iter()
+                .zip(self.refreshed)
+                .map(|(f, (sum, count))| (format!("{f:.1}"), mean_or_none(sum, count)))
+                .collect(),
             final_pose_spread: PoseSpread {
                 position_m: self.spread_pos / n,
                 rotation_deg: self.spread_rot / n,

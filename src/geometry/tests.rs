@@ -210,7 +210,7 @@ proptest! {
     #[test]
     fn d_arc_is_a_metric_on_rotations(a in arb_quaternion(), b in arb_quaternion(), c in arb_quaternion()) {
         let ab = d_arc(&a, &b);
-        prop_assert!(ab >= 0.0 && ab <= std::f64::consts::FRAC_PI_2 + 1e-12);
+        prop_assert!((0.0..=std::f64::consts::FRAC_PI_2 + 1e-12).contains(&ab));
         prop_assert!(d_arc(&a, &a) < 1e-12);
         prop_assert!((ab - d_arc(&b, &a)).abs() < 1e-12);
         prop_assert!(d_arc(&a, &c) <= ab + d_arc(&b, &c) + 1e-9);

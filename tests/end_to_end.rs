@@ -1,0 +1,57 @@
+//! End to end on synthetic paper-like data: fit on one seeded set, stream a second seeded set
+//! sample by sample through the classifier, roll out the nominated GP.
+#![allow(clippy::float_cmp)] // accuracy must be exactly 1
+
+use handover::dataset::TrainingSet;
+use handover::dataset::synth::{SynthOptions, generate};
+use handover::evaluate::report::evaluate;
+use handover::model::{Model, ModelOptions};
+
+fn synthetic(seed: u64, trajectories: usize) -> TrainingSet {
+    let doc = generate(&SynthOptions {
+        seed,
+        conditions: 10,
+        trajectories,
+        rate_hz: 240.0,
+    });
+    TrainingSet::from_doc(doc).expect("the generator's output validates")
+}
+
+#[test]
+fn paper_like_handovers_are_named_correctly_before_half_way_and_their_end_is_predicted() {
+    let train = synthetic(11, 20);
+    let test = synthetic(12, 4);
+    let model = Model::fit(&train, "e2e", ModelOptions::default(), &|_| {}).expect("fits");
+    let calibration = model.calibration.as_ref().expect("calibrated by default");
+    assert!(calibration.loo_accuracy >= 0.99, "{calibration:?}");
+
+    let report = evaluate(&model, &test, model.options.decision).expect("evaluates");
+    eprintln!("{}", serde_json::to_string_pretty(&report).unwrap());
+    assert_eq!(report.n_test, 40);
+    assert_eq!(
+        report.accuracy, 1.0,
+        "every held-out trajectory named correctly"
+    );
+    assert!(
+        report.mean_nomination_fraction <= 0.5,
+        "nominated on average at {:.1} % of the motion",
+        100.0 * report.mean_nomination_fraction
+    );
+    // The rollout from the pose at nomination: far better than assuming the hand stops there.
+    let at_nomination = report.final_position_error_m.expect("nominations happened");
+    let still = report
+        .stand_still_position_error_m
+        .expect("nominations happened");
+    assert!(
+        at_nomination * 5.0 < still,
+        "rollout final position error {at_nomination:.4} m against {still:.4} m standing still"
+    );
+    // Refreshed as the motion goes on, it ends within the human spread of final poses. (At
+    // nomination, about half way, it does not: see RESULTS.md.)
+    let spread = report.final_pose_spread.position_m;
+    let refreshed = report.final_position_error_at["0.8"].expect("nominated by 80 %");
+    assert!(
+        refreshed < spread,
+        "refreshed at 80 %: final position error {refreshed:.4} m against a spread of {spread:.4} m"
+    );
+}
