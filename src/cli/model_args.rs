@@ -36,6 +36,10 @@ pub struct ModelArgs {
     /// Drop samples that repeat the previous sample's pose exactly before fitting.
     #[arg(long)]
     pub dedup: bool,
+    /// Resample trajectories to this uniform rate (Hz) before computing the GP's velocity
+    /// targets (recordings with irregular time stamps).
+    #[arg(long, value_name = "HZ")]
+    pub resample: Option<f64>,
     /// Keep the decision thresholds given (or the built-in defaults) instead of choosing them
     /// by leave-one-trajectory-out on the training set.
     #[arg(long)]
@@ -163,6 +167,7 @@ impl ModelArgs {
             },
             hyper_points: zero_is_all(self.hyper_points, defaults.fit.hyper_points),
             dedup: self.dedup,
+            resample_hz: self.resample,
             ..defaults.fit
         };
         let t = self.temperature;

@@ -229,6 +229,51 @@ impl Trajectory {
         }
     }
 
+    /// The trajectory on a uniform grid `t_0, t_0 + 1/rate, ...` up to its last time stamp:
+    /// positions interpolated linearly, orientations by slerp between the two samples around
+    /// each grid time (sign-continuous input keeps the short arc). For recordings whose time
+    /// stamps are irregular (SPEC 4: an explicit, recorded fitting option).
+    pub fn resampled(&self, rate_hz: f64) -> Trajectory {
+        let (Some(&t0), Some(&t1)) = (self.t.first(), self.t.last()) else {
+            return self.clone();
+        };
+        let step = 1.0 / rate_hz;
+        let count = ((t1 - t0) / step).floor() as usize + 1;
+        let mut t = Vec::with_capacity(count);
+        let mut poses = Vec::with_capacity(count);
+        let mut i = 0;
+        for k in 0..count {
+            let tau = t0 + k as f64 * step;
+            while i + 2 < self.t.len() && self.t[i + 1] <= tau {
+                i += 1;
+            }
+            let (a, b) = (
+                &self.poses[i],
+                &self.poses[(i + 1).min(self.poses.len() - 1)],
+            );
+            let span = self.t[(i + 1).min(self.t.len() - 1)] - self.t[i];
+            let w = if span > 0.0 {
+                ((tau - self.t[i]) / span).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let orientation = a
+                .orientation
+                .try_slerp(&b.orientation, w, 1e-12)
+                .unwrap_or(a.orientation);
+            t.push(tau);
+            poses.push(Pose {
+                position: a.position.lerp(&b.position, w),
+                orientation,
+            });
+        }
+        Trajectory {
+            id: self.id.clone(),
+            t,
+            poses,
+        }
+    }
+
     /// See [`TrainingSet::dedup_repeated`].
     pub fn dedup_repeated(&mut self) -> usize {
         let mut keep = Vec::with_capacity(self.poses.len());

@@ -755,3 +755,28 @@ mod properties {
         }
     }
 }
+
+#[test]
+fn resampling_puts_samples_on_a_uniform_grid_and_interpolates_between_neighbours() {
+    use nalgebra::{UnitQuaternion, Vector3};
+    // Irregular stamps, constant velocity 1 m/s in x and 1 rad/s about z.
+    let stamps = [0.0, 0.004, 0.031, 0.05, 0.0501, 0.09, 0.1];
+    let traj = Trajectory {
+        id: "a".into(),
+        t: stamps.to_vec(),
+        poses: stamps
+            .iter()
+            .map(|&t| Pose {
+                position: Vector3::new(t, 0.0, 0.0),
+                orientation: UnitQuaternion::from_euler_angles(0.0, 0.0, t),
+            })
+            .collect(),
+    };
+    let r = traj.resampled(50.0);
+    assert_eq!(r.t.len(), 6);
+    for (k, (t, p)) in r.t.iter().zip(&r.poses).enumerate() {
+        approx::assert_relative_eq!(*t, 0.02 * k as f64, epsilon = 1e-12);
+        approx::assert_relative_eq!(p.position.x, *t, epsilon = 1e-12);
+        approx::assert_relative_eq!(p.orientation.angle(), *t, epsilon = 1e-9);
+    }
+}

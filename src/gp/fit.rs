@@ -30,7 +30,7 @@ use super::lml::{LmlWorkspace, log_marginal_likelihood, solve_alpha};
 use super::model::{ConditionGp, ConditionGpDoc};
 use super::subsample::{Subsample, stride_indices};
 use super::{GpError, OUTPUTS};
-use crate::dataset::{Condition, TrainingSet};
+use crate::dataset::{Condition, TrainingSet, Trajectory};
 use crate::geometry::{PackedPose, Pose, d_mag_packed, velocity_targets};
 
 /// Lower and upper bounds of `ln sigma_f`, `ln l`, `ln sigma_n`.
@@ -54,6 +54,9 @@ pub struct FitOptions {
     /// Drop samples that repeat the previous sample's pose exactly (logging artefacts of
     /// slower sensors) before computing targets.
     pub dedup: bool,
+    /// Resample every trajectory to this uniform rate (Hz) before computing targets, after
+    /// `dedup` (for recordings with irregular time stamps; `None`: the samples as recorded).
+    pub resample_hz: Option<f64>,
     /// Deterministic optimiser starts per output.
     pub starts: usize,
     /// Iteration limit of each optimiser run.
@@ -68,6 +71,7 @@ impl Default for FitOptions {
             subsample: Subsample::Stride,
             hyper_points: Some(DEFAULT_HYPER_POINTS),
             dedup: false,
+            resample_hz: None,
             starts: 3,
             max_iter: 100,
         }
@@ -93,6 +97,7 @@ pub fn condition_data(
     label: &str,
     condition: &Condition,
     dedup: bool,
+    resample_hz: Option<f64>,
 ) -> Result<ConditionData, GpError> {
     let mut inputs = Vec::new();
     let mut targets = Vec::new();
@@ -113,6 +118,18 @@ pub fn condition_data(
             (t, poses)
         } else {
             (traj.t.clone(), traj.poses.clone())
+        };
+        let (t, poses) = match resample_hz {
+            Some(rate) => {
+                let r = Trajectory {
+                    id: String::new(),
+                    t,
+                    poses,
+                }
+                .resampled(rate);
+                (r.t, r.poses)
+            }
+            None => (t, poses),
         };
         let v = velocity_targets(&t, &poses).map_err(|source| GpError::Targets {
             condition: label.to_string(),
@@ -149,6 +166,12 @@ fn validate(opts: &FitOptions) -> Result<(), GpError> {
     }
     if opts.max_points.is_some_and(|m| m < 2) {
         return bad("max_points must be at least 2");
+    }
+    if opts
+        .resample_hz
+        .is_some_and(|r| !(r.is_finite() && r > 0.0 && r <= 10_000.0))
+    {
+        return bad("resample_hz must be in (0, 10000]");
     }
     if opts.hyper_points.is_some_and(|m| m < 2) {
         return bad("hyper_points must be at least 2");
@@ -216,7 +239,7 @@ fn fit_condition_inner(
     tick: &(dyn Fn() + Sync),
     retry: &(dyn Fn() + Sync),
 ) -> Result<ConditionGp, GpError> {
-    let data = condition_data(label, condition, opts.dedup)?;
+    let data = condition_data(label, condition, opts.dedup, opts.resample_hz)?;
     let m = opts.max_points.unwrap_or(usize::MAX);
     let idx = opts.subsample.indices(&data.inputs, m);
     let inputs: Vec<PackedPose> = idx.iter().map(|&i| data.inputs[i]).collect();

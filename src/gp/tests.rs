@@ -93,7 +93,7 @@ fn fixture_hyper(f: &Fixture) -> Hyperparameters {
 }
 
 fn fixture_data(f: &Fixture) -> ConditionData {
-    condition_data("fixture", &fixture_condition(f), false).unwrap()
+    condition_data("fixture", &fixture_condition(f), false, None).unwrap()
 }
 
 fn fixture_gp(f: &Fixture) -> ConditionGp {
@@ -299,7 +299,7 @@ fn kth_hyper(l: f64, sigma_n: f64) -> Hyperparameters {
 // positive definite (smallest eigenvalue 1e-18 to 1e-6, positive).
 #[test]
 fn the_paper_gram_matrix_of_real_poses_is_indefinite_beyond_any_jitter() {
-    let data = condition_data("normal", &kth_condition(), false).unwrap();
+    let data = condition_data("normal", &kth_condition(), false, None).unwrap();
     assert_eq!(data.inputs.len(), 200);
     for l in [0.05, 0.1, 0.3, 1.0] {
         let k = gram_matrix(&PaperKernel, &kth_hyper(l, 0.0), &data.inputs, 0.0);
@@ -318,7 +318,7 @@ fn the_paper_gram_matrix_of_real_poses_is_indefinite_beyond_any_jitter() {
 fn noise_close_to_the_negative_eigenvalue_is_rescued_by_the_largest_jitter() {
     // l = 0.3: smallest eigenvalue -0.1418. sigma_n^2 = 0.14 leaves -0.0018, which
     // 1e-3 x mean diag (0.00114) cannot fix and 1e-2 x mean diag (0.0114) can.
-    let data = condition_data("normal", &kth_condition(), false).unwrap();
+    let data = condition_data("normal", &kth_condition(), false, None).unwrap();
     let h = kth_hyper(0.3, 0.14f64.sqrt());
     let k = gram_matrix(&PaperKernel, &h, &data.inputs, 0.14);
     let f = cholesky_with_jitter(k.as_ref(), faer::Par::Seq).unwrap();
@@ -332,7 +332,7 @@ fn noise_close_to_the_negative_eigenvalue_is_rescued_by_the_largest_jitter() {
 
 #[test]
 fn product_and_chordal_gram_matrices_of_real_poses_factor_without_jitter() {
-    let data = condition_data("normal", &kth_condition(), false).unwrap();
+    let data = condition_data("normal", &kth_condition(), false, None).unwrap();
     for kind in [KernelKind::Product, KernelKind::Chordal] {
         for l in [0.05, 0.1, 0.3, 0.5] {
             let k = gram_matrix(
