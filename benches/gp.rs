@@ -2,92 +2,32 @@
 //! with sections `gram`, `cholesky`, `predict`, `rollout`, `fit`, `sweep` (default: all but
 //! `sweep`).
 //!
-//! Data: a smooth synthetic set at the paper's scale, 10 conditions x 15 trajectories x
-//! 404-468 samples at 240 Hz: minimum-jerk reaches from a common start region to a
-//! per-condition handover pose, with the orientation slerped along the same profile and
-//! per-trajectory perturbations of start, goal and a lateral bump (seeded).
+//! Data: `handover synth --seed 0 --trajectories 15` (the product's generator), the paper's
+//! scale: 10 conditions x 15 trajectories x 404-468 samples at 240 Hz.
 
 use std::time::{Duration, Instant};
 
-use handover::dataset::{Condition, TrainingSet, Trajectory};
-use handover::geometry::{PackedPose, Pose, make_continuous, rollout_step};
+use handover::dataset::synth::{SynthOptions, generate};
+use handover::dataset::{Condition, TrainingSet};
+use handover::geometry::{PackedPose, Pose, rollout_step};
 use handover::gp::cholesky::cholesky_with_jitter;
 use handover::gp::gram::gram_matrix;
 use handover::gp::kernel::{PaperKernel, ProductKernel};
 use handover::gp::{
     FitOptions, Hyperparameters, KernelKind, Subsample, fit_condition, fit_conditions,
 };
-use nalgebra::{UnitQuaternion, Vector3};
-use rand::rngs::StdRng;
-use rand::{Rng, SeedableRng};
 
 const RATE: f64 = 240.0;
 
-fn trajectory(c: usize, j: usize, rng: &mut StdRng) -> Trajectory {
-    let angle = c as f64 * std::f64::consts::TAU / 10.0;
-    let start = Vector3::new(0.25, 0.0, 0.15)
-        + Vector3::new(
-            rng.random_range(-0.02..0.02),
-            rng.random_range(-0.02..0.02),
-            0.0,
-        );
-    let goal = Vector3::new(
-        0.55 + 0.08 * angle.cos(),
-        0.25 * angle.sin(),
-        0.3 + 0.05 * (c % 3) as f64,
-    ) + Vector3::new(
-        rng.random_range(-0.02..0.02),
-        rng.random_range(-0.02..0.02),
-        rng.random_range(-0.02..0.02),
-    );
-    let bump = Vector3::new(0.0, 0.0, 0.05 + rng.random_range(-0.02..0.02));
-    let q0 = UnitQuaternion::from_euler_angles(0.1, -0.2, 0.05);
-    let axis = Vector3::new(angle.cos(), angle.sin(), 0.5).normalize();
-    let q1 = UnitQuaternion::from_scaled_axis(
-        axis * (0.6 + 0.08 * c as f64 + rng.random_range(-0.05..0.05)),
-    ) * q0;
-    let samples = 404 + (j * 37 + c * 11) % 65;
-    let mut t = Vec::with_capacity(samples);
-    let mut orientations = Vec::with_capacity(samples);
-    let mut positions = Vec::with_capacity(samples);
-    for k in 0..samples {
-        let tau = k as f64 / (samples - 1) as f64;
-        let s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
-        t.push(k as f64 / RATE);
-        positions.push(start + (goal - start) * s + bump * (std::f64::consts::PI * tau).sin());
-        orientations.push(q0.slerp(&q1, s));
-    }
-    make_continuous(&mut orientations);
-    Trajectory {
-        id: format!("c{c}-t{j}"),
-        t,
-        poses: positions
-            .into_iter()
-            .zip(orientations)
-            .map(|(position, orientation)| Pose {
-                position,
-                orientation,
-            })
-            .collect(),
-    }
-}
-
-/// `conditions x trajectories` synthetic set; `offset` shifts the seeds (held-out data).
-fn synthetic(conditions: usize, trajectories: usize, offset: u64) -> TrainingSet {
-    TrainingSet {
-        name: "synthetic".into(),
-        conditions: (0..conditions)
-            .map(|c| {
-                let mut rng = StdRng::seed_from_u64(1000 * c as u64 + offset);
-                Condition {
-                    label: format!("c{c}"),
-                    trajectories: (0..trajectories)
-                        .map(|j| trajectory(c, j, &mut rng))
-                        .collect(),
-                }
-            })
-            .collect(),
-    }
+/// The product's seeded synthetic generator (`handover synth`) at the paper's scale.
+fn synthetic(conditions: usize, trajectories: usize, seed: u64) -> TrainingSet {
+    let doc = generate(&SynthOptions {
+        seed,
+        conditions,
+        trajectories,
+        rate_hz: RATE,
+    });
+    TrainingSet::from_doc(doc).expect("the generator's output validates")
 }
 
 fn all_inputs(c: &Condition) -> Vec<PackedPose> {

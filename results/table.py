@@ -17,7 +17,7 @@ for data, sims in rows.items():
     print(f"\n**{data}** (n = {next(iter(sims.values()))['n_test']})\n")
     print("| similarity | acc @20 % | @40 % | @60 % | @80 % | @100 % | final accuracy | mean nomination | nominated | precision | final pos. err. (m) | spread (m) | classify median / p99 (us) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for sim in ["paper", "nearest", "dtw", "kinematic"]:
+    for sim in ["paper", "nearest", "dtw", "kinematic", "kinematic-resampled"]:
         r = sims.get(sim)
         if r is None:
             continue
