@@ -8,7 +8,7 @@ use crate::model::ModelOptions;
 #[derive(Debug, Clone, clap::Args)]
 pub struct ModelArgs {
     /// GP covariance function: paper (eq. 10), product, chordal, or auto (paper where its Gram
-    /// matrices factor within the jitter rule, product otherwise).
+    /// matrices factor within the jitter rule, else product, else chordal).
     #[arg(long, value_enum, default_value_t = KernelArg::Auto, value_name = "K")]
     pub kernel: KernelArg,
     /// Similarity that turns closest-pose distances into probabilities.

@@ -268,13 +268,32 @@ fn fit_condition_inner(
                 ..
             }) => {
                 retry();
-                let mut gp = prepared.fit(KernelKind::Product, opts, tick)?;
-                gp.kernel_reason = format!(
-                    "auto: product kernel, the paper kernel's Gram matrix of output {output} did \
-                     not factor within the jitter rule (pivot {smallest_pivot:e} with jitter \
-                     {largest_jitter:e})"
+                let paper_failure = format!(
+                    "the paper kernel's Gram matrix of output {output} did not factor within the \
+                     jitter rule (pivot {smallest_pivot:e} with jitter {largest_jitter:e})"
                 );
-                Ok(gp)
+                match prepared.fit(KernelKind::Product, opts, tick) {
+                    Ok(mut gp) => {
+                        gp.kernel_reason = format!("auto: product kernel, {paper_failure}");
+                        Ok(gp)
+                    }
+                    // A Gaussian of the geodesic angle is not positive definite on the sphere
+                    // for every length scale either; the chordal kernel always is.
+                    Err(GpError::NotPositiveDefinite {
+                        output,
+                        smallest_pivot,
+                        ..
+                    }) => {
+                        retry();
+                        let mut gp = prepared.fit(KernelKind::Chordal, opts, tick)?;
+                        gp.kernel_reason = format!(
+                            "auto: chordal kernel, {paper_failure}, and the product kernel's of \
+                             output {output} neither (pivot {smallest_pivot:e})"
+                        );
+                        Ok(gp)
+                    }
+                    Err(e) => Err(e),
+                }
             }
             Err(e) => Err(e),
         },

@@ -33,7 +33,7 @@ pub enum KernelKind {
     /// `exp(-(1 - <q, q'>^2) / l_r^2 - |dp|^2 / (2 l_p^2))`.
     Chordal,
     /// Fit option only: `paper` where its Gram matrices factor within the jitter rule,
-    /// `product` otherwise. Never stored in a fitted model.
+    /// else `product`, else `chordal` (always positive definite). Never stored in a fitted model.
     Auto,
 }
 
