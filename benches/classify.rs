@@ -173,6 +173,10 @@ fn bench_search(training: &TrainingSet, held: &[Held]) {
 }
 
 fn main() {
+    // `cargo test --all-targets` runs bench binaries too, without `--bench`: nothing to do then.
+    if !std::env::args().any(|a| a == "--bench") {
+        return;
+    }
     let args: Vec<String> = std::env::args()
         .skip(1)
         .filter(|a| !a.starts_with('-'))
