@@ -12,6 +12,9 @@
 //! - `search`: the closest-pose search alone over all 150 training trajectories per sample,
 //!   with the previous sample's answers as hints, without hints, and by brute force (checked
 //!   equal).
+//!
+//! Run without `--bench` (as `cargo test --all-targets` does) it streams only two held-out
+//! trajectories, as a quick check that it works.
 
 use std::time::{Duration, Instant};
 
@@ -109,7 +112,10 @@ fn bench_update(training: &TrainingSet, held: &[Held]) {
             for h in held {
                 let mut stream = classifier.stream(params);
                 for (pose, &t) in h.poses.iter().zip(&h.t) {
-                    searched += stream.rules().active().iter().filter(|a| **a).count();
+                    searched += match stream.nominated() {
+                        Some(_) => 1,
+                        None => stream.rules().active().iter().filter(|a| **a).count(),
+                    };
                     let t0 = Instant::now();
                     classifier.update(&mut stream, std::hint::black_box(pose), t, &mut out);
                     times.push(t0.elapsed());
@@ -178,8 +184,12 @@ fn main() {
         .filter(|a| !a.starts_with('-'))
         .collect();
     let want = |s: &str| args.is_empty() || args.iter().any(|a| a == s);
+    let quick = !std::env::args().any(|a| a == "--bench");
     let training = set(0, 15);
-    let held = held_out(&set(1, 3));
+    let mut held = held_out(&set(1, 3));
+    if quick {
+        held.truncate(2);
+    }
     let poses: usize = training
         .conditions
         .iter()

@@ -302,9 +302,18 @@ impl Classifier {
                 stream.closest[base + j] = closest;
                 stream.accumulated[base + j] = cost;
             } else {
-                let hint = stream.closest[base + j].index;
-                let found = traj.closest(pose, hint);
-                stream.closest[base + j] = found;
+                let previous = stream.closest[base + j];
+                let hint = if previous.distance < f64::INFINITY || j == 0 {
+                    previous.index
+                } else {
+                    // Not searched yet in this stream: the same phase as the condition's
+                    // previous trajectory is a far better start than pose 0.
+                    let before = &self.conditions[n].trajectories[j - 1];
+                    let phase = stream.closest[base + j - 1].index as f64
+                        / (before.len().max(2) - 1) as f64;
+                    (phase * (traj.len() - 1) as f64).round() as usize
+                };
+                stream.closest[base + j] = traj.closest(pose, hint);
             }
         }
     }

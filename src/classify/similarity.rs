@@ -66,6 +66,8 @@ impl Similarity {
 /// Reusable buffers for [`mahalanobis`]: `J x J` Gram and its factor, one `J` vector.
 #[derive(Debug, Clone, Default)]
 pub struct MahalanobisScratch {
+    /// The Gram matrix, kept so that each factorisation starts from a fresh copy.
+    gram: Vec<f64>,
     k: Vec<f64>,
     y: Vec<f64>,
 }
@@ -88,46 +90,31 @@ pub fn mahalanobis(
     let j = d.len();
     debug_assert_eq!(closest.len(), j);
     let sn2 = hyper.sigma_n * hyper.sigma_n;
+    scratch.gram.resize(j * j, 0.0);
     scratch.k.resize(j * j, 0.0);
     scratch.y.resize(j, 0.0);
-    let k = &mut scratch.k;
+    let gram = &mut scratch.gram;
     let mut mean_diag = 0.0;
     for a in 0..j {
         for b in 0..=a {
             let v = kernel_value(kernel, hyper, &closest[a], &closest[b]);
-            k[a * j + b] = v;
-            k[b * j + a] = v;
+            gram[a * j + b] = v;
+            gram[b * j + a] = v;
         }
-        mean_diag += k[a * j + a];
+        mean_diag += gram[a * j + a];
     }
     mean_diag /= j as f64;
     let probe = PSD_PROBE * mean_diag.max(f64::MIN_POSITIVE);
-    // Factor K + probe I on a copy of the lower triangle held in the upper one's mirror: cheap
-    // to redo, so the PSD probe and the real factorisation each start from a fresh K.
+    // The PSD probe and the real factorisation each factor a fresh copy of K.
+    let k = &mut scratch.k;
+    k.copy_from_slice(gram);
     if cholesky_in_place(k, j, probe).is_ok() {
-        refill(k, j, closest, kernel, hyper);
+        k.copy_from_slice(gram);
         if cholesky_in_place(k, j, sn2).is_ok() {
             return quad_form_with_factor(k, j, d, &mut scratch.y).sqrt();
         }
     }
-    refill(k, j, closest, kernel, hyper);
-    eigen_clipped_quad_form(k, j, d, sn2).sqrt()
-}
-
-fn refill(
-    k: &mut [f64],
-    j: usize,
-    closest: &[PackedPose],
-    kernel: KernelKind,
-    hyper: &Hyperparameters,
-) {
-    for a in 0..j {
-        for b in 0..=a {
-            let v = kernel_value(kernel, hyper, &closest[a], &closest[b]);
-            k[a * j + b] = v;
-            k[b * j + a] = v;
-        }
-    }
+    eigen_clipped_quad_form(gram, j, d, sn2).sqrt()
 }
 
 #[derive(Debug)]
