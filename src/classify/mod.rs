@@ -323,8 +323,8 @@ impl Classifier {
         let active = stream.rules.active();
         let n_cond = self.conditions.len();
         let mut min_nearest = f64::INFINITY;
-        for n in 0..n_cond {
-            if !active[n] {
+        for (n, &is_active) in active.iter().enumerate().take(n_cond) {
+            if !is_active {
                 stream.probabilities[n] = 0.0;
                 stream.log_scores[n] = f64::NEG_INFINITY;
                 continue;
@@ -386,16 +386,19 @@ impl Classifier {
         if let Similarity::Softmax { temperature } | Similarity::Dtw { temperature } =
             self.similarity
         {
-            for n in 0..n_cond {
-                if active[n] {
-                    stream.probabilities[n] =
-                        (-(stream.probabilities[n] - min_nearest) / temperature).exp();
-                }
+            for (p, _) in stream
+                .probabilities
+                .iter_mut()
+                .zip(active)
+                .filter(|(_, a)| **a)
+            {
+                *p = (-(*p - min_nearest) / temperature).exp();
             }
         }
         stream.scores.copy_from_slice(&stream.probabilities);
         let sharpness = stream.rules.params().sharpness;
-        if sharpness != 1.0 {
+        // Exactly 1 is the paper's rule, which needs no sharpening pass.
+        if sharpness.total_cmp(&1.0).is_ne() {
             sharpen(
                 &stream.log_scores,
                 active,

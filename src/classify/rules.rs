@@ -257,8 +257,8 @@ impl RuleState {
             p.iter_mut().for_each(|v| *v /= total);
         }
         self.push_window(p);
-        for i in 0..n {
-            self.integral[i] += p[i];
+        for (acc, v) in self.integral.iter_mut().zip(&p[..n]) {
+            *acc += v;
         }
         if !armed {
             return;

@@ -131,7 +131,7 @@ fn cholesky_in_place(k: &mut [f64], n: usize, shift: f64) -> Result<(), NotPosit
         for m in 0..c {
             diag -= k[c * n + m] * k[c * n + m];
         }
-        if !(diag > 0.0) {
+        if diag.is_nan() || diag <= 0.0 {
             return Err(NotPositiveDefinite);
         }
         let l = diag.sqrt();

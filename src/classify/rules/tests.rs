@@ -155,7 +155,7 @@ fn absolute_nomination_fires_on_the_first_armed_step_above_threshold() {
             ..params()
         },
     );
-    let got = run(&mut s, &vec![&[0.96, 0.03, 0.01][..]; 3]);
+    let got = run(&mut s, &[&[0.96, 0.03, 0.01][..]; 3]);
     assert_eq!(
         got,
         vec![(
@@ -234,7 +234,7 @@ fn nomination_ends_classification_and_reset_starts_over() {
             ..params()
         },
     );
-    let got = run(&mut s, &vec![&[0.99, 0.01][..]; 5]);
+    let got = run(&mut s, &[&[0.99, 0.01][..]; 5]);
     assert_eq!(got.len(), 1);
     assert_eq!(s.nominated(), Some(0));
     assert_eq!(s.step(), 3, "no step counted after nomination");
