@@ -302,9 +302,18 @@ impl Classifier {
                 stream.closest[base + j] = closest;
                 stream.accumulated[base + j] = cost;
             } else {
-                let hint = stream.closest[base + j].index;
-                let found = traj.closest(pose, hint);
-                stream.closest[base + j] = found;
+                let previous = stream.closest[base + j];
+                let hint = if previous.distance < f64::INFINITY || j == 0 {
+                    previous.index
+                } else {
+                    // Not searched yet in this stream: the same phase as the condition's
+                    // previous trajectory is a far better start than pose 0.
+                    let before = &self.conditions[n].trajectories[j - 1];
+                    let phase = stream.closest[base + j - 1].index as f64
+                        / (before.len().max(2) - 1) as f64;
+                    (phase * (traj.len() - 1) as f64).round() as usize
+                };
+                stream.closest[base + j] = traj.closest(pose, hint);
             }
         }
     }
@@ -314,8 +323,8 @@ impl Classifier {
         let active = stream.rules.active();
         let n_cond = self.conditions.len();
         let mut min_nearest = f64::INFINITY;
-        for n in 0..n_cond {
-            if !active[n] {
+        for (n, &is_active) in active.iter().enumerate().take(n_cond) {
+            if !is_active {
                 stream.probabilities[n] = 0.0;
                 stream.log_scores[n] = f64::NEG_INFINITY;
                 continue;
@@ -377,18 +386,19 @@ impl Classifier {
         if let Similarity::Softmax { temperature } | Similarity::Dtw { temperature } =
             self.similarity
         {
-            for n in 0..n_cond {
-                if active[n] {
-                    stream.probabilities[n] =
-                        (-(stream.probabilities[n] - min_nearest) / temperature).exp();
-                }
+            for (p, _) in stream
+                .probabilities
+                .iter_mut()
+                .zip(active)
+                .filter(|(_, a)| **a)
+            {
+                *p = (-(*p - min_nearest) / temperature).exp();
             }
         }
         stream.scores.copy_from_slice(&stream.probabilities);
         let sharpness = stream.rules.params().sharpness;
-        // Exactly 1 keeps eq. 12's arithmetic untouched.
-        #[allow(clippy::float_cmp)]
-        if sharpness != 1.0 {
+        // Exactly 1 is the paper's rule, which needs no sharpening pass.
+        if sharpness.total_cmp(&1.0).is_ne() {
             sharpen(
                 &stream.log_scores,
                 active,
