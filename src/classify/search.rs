@@ -18,10 +18,10 @@
 //!   |<q, q'>|`, and four terms of that series, all positive, are a lower bound of `d_arc`
 //!   that is at most 0.3% low ([`arc_bound_from_chord2`]).
 //! - **Eight at once.** The balls of a node's children and the poses of a leaf are stored as
-//!   structures of `f32` arrays ([`Lanes`]) and bounded eight at a time without branches,
+//!   structures of `f32` arrays (`Lanes`) and bounded eight at a time without branches,
 //!   which the compiler vectorises four lanes to a register. The bounds' round-off in `f32`
 //!   (below ~1.4e-6 `(1 + S)`, `S` the largest position coordinate) is covered by comparing
-//!   them with the best distance *plus* a slack of `1e-5 (1 + S)` ([`Query::threshold`]), so a
+//!   them with the best distance *plus* a slack of `1e-5 (1 + S)` (`Query::threshold`), so a
 //!   skip is still a proof.
 //! - **Hint first.** The search starts from a caller-supplied hint (the previous sample's
 //!   answer, which in a stream is nearly always the answer again): its exact distance is the
