@@ -721,6 +721,22 @@ mod tests {
     }
 
     #[test]
+    fn quaternion_signs_need_not_be_continuous() {
+        // Every third pose with the other sign of its quaternion: the same orientations.
+        let mut poses = spinning_trajectory(300, 1.5, 0.0, 5);
+        for x in poses.iter_mut().step_by(3) {
+            x[..4].iter_mut().for_each(|v| *v = -*v);
+        }
+        let index = TrajectoryIndex::new(poses);
+        let mut rng = StdRng::seed_from_u64(11);
+        for _ in 0..300 {
+            let k = rng.random_range(0..300);
+            let query = perturbed(&index.poses()[k], 0.2, &mut rng);
+            assert_same(&index, &query, rng.random_range(0..300));
+        }
+    }
+
+    #[test]
     fn tree_shapes_around_level_boundaries() {
         for n in [1, 2, 7, 8, 9, 63, 64, 65, 511, 512, 513, 4097] {
             let index = TrajectoryIndex::new(wiggly_trajectory(n, 0.2));
