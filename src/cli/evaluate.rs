@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use super::CliError;
 use super::model_args::ModelArgs;
 use crate::dataset::{TrainingSet, load_training_set};
-use crate::evaluate::report::{EvaluateError, Report, cross_validate, evaluate};
+use crate::evaluate::report::{Report, cross_validate, evaluate, test_indices};
 use crate::model::Model;
 
 /// Options of `handover evaluate`.
@@ -64,7 +64,8 @@ impl Args {
                 let train = load(train)?;
                 let test = load(test)?;
                 // Unknown labels are an error before the (long) fit, not after.
-                check_labels(&train, &test)?;
+                let known: Vec<String> = train.conditions.iter().map(|c| c.label.clone()).collect();
+                test_indices(&known, &test)?;
                 let model = Model::fit(&train, &train.name, options, &|_| {})?;
                 evaluate(&model, &test, model.options.decision)?
             }
@@ -96,21 +97,6 @@ impl Args {
             Ok(()) => Ok(()),
         }
     }
-}
-
-/// Every test label must be a training condition.
-fn check_labels(train: &TrainingSet, test: &TrainingSet) -> Result<(), EvaluateError> {
-    let known: Vec<String> = train.conditions.iter().map(|c| c.label.clone()).collect();
-    for (index, c) in test.conditions.iter().enumerate() {
-        if !known.contains(&c.label) {
-            return Err(EvaluateError::UnknownLabel {
-                label: c.label.clone(),
-                index,
-                known,
-            });
-        }
-    }
-    Ok(())
 }
 
 /// The report as a readable table.

@@ -93,6 +93,24 @@ pub enum EvaluateError {
     },
 }
 
+/// Index of each test condition in `known` (by label), or the error naming the first unknown one.
+pub fn test_indices(known: &[String], test: &TrainingSet) -> Result<Vec<usize>, EvaluateError> {
+    test.conditions
+        .iter()
+        .enumerate()
+        .map(|(index, c)| {
+            known
+                .iter()
+                .position(|l| *l == c.label)
+                .ok_or_else(|| EvaluateError::UnknownLabel {
+                    label: c.label.clone(),
+                    index,
+                    known: known.to_vec(),
+                })
+        })
+        .collect()
+}
+
 /// Collects replays and errors over one or several (model, test set) pairs.
 #[derive(Debug, Default)]
 pub struct Accumulator {
@@ -138,21 +156,9 @@ impl Accumulator {
                 model.options.fit.max_points,
             ));
         }
-        let mut truths = Vec::new();
-        for (index, c) in test.conditions.iter().enumerate() {
-            let unknown = || EvaluateError::UnknownLabel {
-                label: c.label.clone(),
-                index,
-                known: known.clone(),
-            };
-            let truth = model.condition_index(&c.label).ok_or_else(unknown)?;
-            // Outcomes are kept in the first model's label order.
-            self.labels
-                .iter()
-                .position(|l| *l == c.label)
-                .ok_or_else(unknown)?;
-            truths.push(truth);
-        }
+        let truths = test_indices(&known, test)?;
+        // Outcomes are kept in the first model's label order.
+        test_indices(&self.labels, test)?;
         let to_global = |i: usize| self.labels.iter().position(|l| *l == known[i]).unwrap_or(i);
         let mut rollout = Vec::new();
         for (c, &truth) in test.conditions.iter().zip(&truths) {
