@@ -16,6 +16,7 @@
 //! - [`evaluate`]: replay of held-out trajectories, SPEC 7 metrics, seeded folds.
 //! - [`model`]: a fitted model (GPs, classifier index, options), versioned on disk.
 //! - [`predict`]: the rollout of the nominated condition's GP.
+//! - [`server`]: the HTTP service: registry on disk, fit workers, routes, problems, metrics.
 //! - [`cli`]: the `handover` command line, one file per subcommand.
 //!
 //! The maths knows nothing of the network; the service modules sit on top of it.
@@ -28,3 +29,4 @@ pub mod geometry;
 pub mod gp;
 pub mod model;
 pub mod predict;
+pub mod server;

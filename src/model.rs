@@ -41,7 +41,7 @@ pub struct ConditionModel {
 
 /// Everything that decides how a model is fitted and classifies.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ModelOptions {
     pub fit: FitOptions,
     pub similarity: Similarity,
@@ -60,6 +60,99 @@ impl Default for ModelOptions {
             decision: DecisionParams::default(),
             calibrate: true,
         }
+    }
+}
+
+/// Most GP inputs a model may condition on: fitting is `O(n^3)` per output, and 5,000 points
+/// already take minutes (BENCHMARKS.md).
+pub const MAX_MODEL_POINTS: usize = 5_000;
+/// Most optimiser starts and iterations per output.
+pub const MAX_STARTS: usize = 16;
+pub const MAX_ITER: usize = 10_000;
+
+/// An option a model cannot be fitted with: its RFC 6901 pointer below the options object
+/// (e.g. `/similarity/temperature`) and why.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("option {pointer}: {message}")]
+pub struct InvalidOption {
+    pub pointer: String,
+    pub message: String,
+}
+
+impl ModelOptions {
+    /// Checks every range a fit relies on; the first offending option is reported.
+    pub fn validate(&self) -> Result<(), InvalidOption> {
+        let bad = |pointer: &str, message: String| {
+            Err(InvalidOption {
+                pointer: pointer.to_string(),
+                message,
+            })
+        };
+        let fit = &self.fit;
+        for (pointer, value) in [
+            ("/fit/max_points", fit.max_points),
+            ("/fit/hyper_points", fit.hyper_points),
+        ] {
+            if let Some(n) = value
+                && !(1..=MAX_MODEL_POINTS).contains(&n)
+            {
+                return bad(
+                    pointer,
+                    format!("{n} is not in 1..={MAX_MODEL_POINTS} (null: every input)"),
+                );
+            }
+        }
+        if fit.max_points.is_none() {
+            return bad(
+                "/fit/max_points",
+                format!("must be set (at most {MAX_MODEL_POINTS}) so that a fit stays bounded"),
+            );
+        }
+        if let Some(hz) = fit.resample_hz
+            && !(hz.is_finite() && hz > 0.0 && hz <= 10_000.0)
+        {
+            return bad("/fit/resample_hz", format!("{hz} is not in (0, 10000] Hz"));
+        }
+        if !(1..=MAX_STARTS).contains(&fit.starts) {
+            return bad(
+                "/fit/starts",
+                format!("{} is not in 1..={MAX_STARTS}", fit.starts),
+            );
+        }
+        if !(1..=MAX_ITER).contains(&fit.max_iter) {
+            return bad(
+                "/fit/max_iter",
+                format!("{} is not in 1..={MAX_ITER}", fit.max_iter),
+            );
+        }
+        match self.similarity {
+            Similarity::Softmax { temperature } | Similarity::Dtw { temperature }
+                if !(temperature.is_finite() && temperature > 0.0) =>
+            {
+                return bad(
+                    "/similarity/temperature",
+                    format!("{temperature} must be finite and > 0"),
+                );
+            }
+            Similarity::Kinematic { weight_s, .. }
+                if !(weight_s.is_finite() && weight_s >= 0.0) =>
+            {
+                return bad(
+                    "/similarity/weight_s",
+                    format!("{weight_s} must be finite and >= 0"),
+                );
+            }
+            Similarity::Kinematic { lag_s, .. }
+                if !(lag_s.is_finite() && lag_s > 0.0 && lag_s <= 10.0) =>
+            {
+                return bad("/similarity/lag_s", format!("{lag_s} is not in (0, 10] s"));
+            }
+            _ => {}
+        }
+        self.decision.validate().map_err(|e| InvalidOption {
+            pointer: format!("/decision/{}", e.field),
+            message: format!("{} {}", e.value, e.reason),
+        })
     }
 }
 
@@ -153,6 +246,65 @@ impl Model {
             });
         }
         Ok(serde_json::from_slice(bytes)?)
+    }
+
+    /// Checks what deserialisation cannot: the model is internally consistent, so serving it
+    /// cannot fail on an index or a non-finite number (a model file may come from anywhere).
+    pub fn check(&self) -> Result<(), InvalidOption> {
+        let bad = |pointer: String, message: &str| {
+            Err(InvalidOption {
+                pointer,
+                message: message.to_string(),
+            })
+        };
+        if self.conditions.is_empty() {
+            return bad("/conditions".into(), "a model needs at least one condition");
+        }
+        self.options.validate().map_err(|e| InvalidOption {
+            pointer: format!("/options{}", e.pointer),
+            message: e.message,
+        })?;
+        for (c, cond) in self.conditions.iter().enumerate() {
+            if self.conditions[..c].iter().any(|o| o.label == cond.label) {
+                return bad(format!("/conditions/{c}/label"), "duplicate label");
+            }
+            if cond.trajectories.is_empty() {
+                return bad(
+                    format!("/conditions/{c}/trajectories"),
+                    "a condition needs at least one trajectory",
+                );
+            }
+            if cond.times.len() != cond.trajectories.len()
+                || cond.trajectory_ids.len() != cond.trajectories.len()
+            {
+                return bad(
+                    format!("/conditions/{c}/times"),
+                    "trajectories, times and trajectory_ids differ in length",
+                );
+            }
+            for (j, (poses, times)) in cond.trajectories.iter().zip(&cond.times).enumerate() {
+                if poses.is_empty() || poses.len() != times.len() {
+                    return bad(
+                        format!("/conditions/{c}/trajectories/{j}"),
+                        "a trajectory needs poses, as many as its times",
+                    );
+                }
+                if !poses.iter().flatten().all(|x| x.is_finite()) {
+                    return bad(
+                        format!("/conditions/{c}/trajectories/{j}"),
+                        "non-finite pose",
+                    );
+                }
+                if !times.iter().all(|t| t.is_finite()) || times.windows(2).any(|w| !(w[1] > w[0]))
+                {
+                    return bad(
+                        format!("/conditions/{c}/times/{j}"),
+                        "times must be finite and strictly increasing",
+                    );
+                }
+            }
+        }
+        Ok(())
     }
 
     pub fn labels(&self) -> Vec<String> {

@@ -6,11 +6,13 @@
 //! - `validate` ([`validate`]): checks a training set file and prints its summary.
 //! - `fit` ([`fit`]): fits a model file.
 //! - `evaluate` ([`evaluate`]): held-out or cross-validated metrics of SPEC 7.
+//! - `serve` ([`serve`]): the HTTP service.
 
 pub mod evaluate;
 pub mod fit;
 pub mod model_args;
 pub mod output;
+pub mod serve;
 pub mod synth;
 pub mod validate;
 
@@ -47,6 +49,10 @@ pub enum Command {
     /// Fits on --train and replays every --test trajectory sample by sample through the same
     /// streaming classifier the server uses; without --test, cross-validates --train.
     Evaluate(evaluate::Args),
+    /// Run the HTTP service: REST API for training sets and models, evaluation, prediction.
+    ///
+    /// With no flags it listens on 127.0.0.1:8080 with the registry in ./models.
+    Serve(serve::Args),
 }
 
 impl Command {
@@ -57,6 +63,7 @@ impl Command {
             Command::Validate(args) => args.run(),
             Command::Fit(args) => args.run(),
             Command::Evaluate(args) => args.run(),
+            Command::Serve(args) => args.run(),
         }
     }
 }
@@ -83,6 +90,11 @@ pub enum CliError {
     },
     #[error("{0}")]
     Usage(String),
+    #[error("server: {source}")]
+    Server {
+        #[source]
+        source: std::io::Error,
+    },
     #[error(transparent)]
     Options(#[from] OptionsError),
     #[error(transparent)]
@@ -112,6 +124,7 @@ impl CliError {
             | CliError::Evaluate(_)
             | CliError::Write { .. }
             | CliError::Output { .. }
+            | CliError::Server { .. }
             | CliError::Load(_)
             | CliError::Invalid(_) => 1,
         }

@@ -118,7 +118,7 @@ fn json_error(e: serde_json::Error, pointer: String) -> LoadError {
 }
 
 /// RFC 6901 pointer of a serde path (`~` and `/` in keys escaped as `~0` and `~1`).
-fn json_pointer(path: &serde_path_to_error::Path) -> String {
+pub fn json_pointer(path: &serde_path_to_error::Path) -> String {
     use serde_path_to_error::Segment;
     let mut pointer = String::new();
     for segment in path.iter() {

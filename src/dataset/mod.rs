@@ -32,11 +32,12 @@ use crate::geometry::Pose;
 
 pub use csv_form::{CSV_HEADER, CsvDoc, parse_csv, write_csv};
 pub use load::{
-    Format, LoadError, load_training_set, load_training_set_with, parse_json, read_training_set,
+    Format, LoadError, json_pointer, load_training_set, load_training_set_with, parse_json,
+    read_training_set,
 };
 pub use validate::{
-    DEFAULT_NAME, Limits, MIN_SAMPLES, MIN_TRAJECTORIES, QUATERNION_NORM_TOLERANCE,
-    ValidationErrors, ValidationIssue,
+    DEFAULT_NAME, Limits, MIN_SAMPLES, MIN_TRAJECTORIES, QUATERNION_NORM_TOLERANCE, SampleIssue,
+    ValidationErrors, ValidationIssue, check_sample,
 };
 
 /// One sample as it arrives: `t` in seconds, `position` in metres, `orientation` `[w, x, y, z]`.

@@ -466,3 +466,73 @@ fn build(doc: TrainingSetDoc) -> TrainingSet {
         conditions,
     }
 }
+
+/// One problem of a single streamed sample: the field below the sample (`"t"`,
+/// `"position/1"`, `"orientation"`, ...) and why.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct SampleIssue {
+    pub field: String,
+    pub message: String,
+}
+
+/// Checks one sample of a live stream by the same rules as a training trajectory (finite
+/// numbers, unit quaternion within [`QUATERNION_NORM_TOLERANCE`], `t` after `previous_t`) and
+/// returns its pose with the quaternion normalised. Every problem of the sample is listed.
+pub fn check_sample(
+    sample: &super::SampleDoc,
+    previous_t: Option<f64>,
+) -> Result<Pose, Vec<SampleIssue>> {
+    let mut issues = Vec::new();
+    if !sample.t.is_finite() {
+        issues.push(SampleIssue {
+            field: "t".into(),
+            message: format!("t is not a finite number ({})", sample.t),
+        });
+    } else if let Some(previous) = previous_t
+        && sample.t <= previous
+    {
+        issues.push(SampleIssue {
+            field: "t".into(),
+            message: format!(
+                "t must be strictly increasing: t = {} s is not after the previous sample's \
+                 t = {previous} s",
+                sample.t
+            ),
+        });
+    }
+    for (k, v) in sample.position.iter().enumerate() {
+        if !v.is_finite() {
+            issues.push(SampleIssue {
+                field: format!("position/{k}"),
+                message: format!("position {} is not a finite number ({v})", AXES[k]),
+            });
+        }
+    }
+    let mut finite = true;
+    for (k, v) in sample.orientation.iter().enumerate() {
+        if !v.is_finite() {
+            finite = false;
+            issues.push(SampleIssue {
+                field: format!("orientation/{k}"),
+                message: format!("orientation {} is not a finite number ({v})", QUAT_PARTS[k]),
+            });
+        }
+    }
+    if finite {
+        let norm = norm4(&sample.orientation);
+        if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+            issues.push(SampleIssue {
+                field: "orientation".into(),
+                message: format!(
+                    "orientation {:?} has norm {norm}, not within {QUATERNION_NORM_TOLERANCE} of 1",
+                    sample.orientation
+                ),
+            });
+        }
+    }
+    if issues.is_empty() {
+        Ok(Pose::from_arrays(sample.position, sample.orientation))
+    } else {
+        Err(issues)
+    }
+}

@@ -40,7 +40,7 @@ pub const LOG_SIGMA_N_BOUNDS: (f64, f64) = (-5.0, 2.0);
 
 /// How to fit a condition's GPs. Every field has a default, so `{}` is a valid JSON value.
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct FitOptions {
     /// Covariance function; `auto` picks `paper` or `product` per condition.
     pub kernel: KernelKind,

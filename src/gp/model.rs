@@ -162,6 +162,16 @@ impl TryFrom<ConditionGpDoc> for ConditionGp {
                 doc.targets.len()
             )));
         }
+        if doc.inputs.len() > crate::model::MAX_MODEL_POINTS {
+            return Err(invalid(format!(
+                "{} inputs, more than the limit of {}",
+                doc.inputs.len(),
+                crate::model::MAX_MODEL_POINTS
+            )));
+        }
+        if !(doc.dt.is_finite() && doc.dt > 0.0) {
+            return Err(invalid(format!("dt = {} is not a positive number", doc.dt)));
+        }
         let Some(kernel) = kernel_for(doc.kernel) else {
             return Err(invalid(
                 "kernel \"auto\" is not a covariance function".into(),

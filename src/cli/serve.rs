@@ -1,0 +1,116 @@
+//! `handover serve`: the HTTP service on the models directory.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Parser;
+
+use super::CliError;
+use crate::server::{Config, Server, shutdown_signal};
+
+/// Every setting is a flag and an environment variable; flags win.
+#[derive(Debug, Parser)]
+pub struct Args {
+    /// Address and port to listen on.
+    #[arg(long, env = "HANDOVER_ADDR", default_value = Config::DEFAULT_ADDR)]
+    pub addr: SocketAddr,
+    /// Directory of the model registry: model files, their records and uploaded training
+    /// sets. Created if missing; every valid model in it is loaded at start-up.
+    #[arg(long, env = "HANDOVER_MODELS_DIR", default_value = Config::DEFAULT_MODELS_DIR)]
+    pub models_dir: PathBuf,
+    /// Fits that run at the same time (each uses every core for its GPs).
+    #[arg(long, env = "HANDOVER_FIT_WORKERS", default_value_t = Config::DEFAULT_FIT_WORKERS)]
+    pub fit_workers: usize,
+    /// Fits that may wait for a worker; beyond that `POST /v1/models` answers 429.
+    #[arg(long, env = "HANDOVER_FIT_QUEUE", default_value_t = Config::DEFAULT_FIT_QUEUE)]
+    pub fit_queue: usize,
+    /// Largest request body, bytes; larger ones get 413.
+    #[arg(long, env = "HANDOVER_MAX_BODY_BYTES", default_value_t = Config::DEFAULT_MAX_BODY_BYTES)]
+    pub max_body_bytes: usize,
+    /// Longest a REST request may take, seconds; slower ones get 408.
+    #[arg(long, env = "HANDOVER_REQUEST_TIMEOUT_S", default_value_t = Config::DEFAULT_REQUEST_TIMEOUT_S)]
+    pub request_timeout_s: f64,
+    /// Evaluations and predictions computed at the same time; others wait their turn.
+    #[arg(long, env = "HANDOVER_COMPUTE_SLOTS", default_value_t = Config::DEFAULT_COMPUTE_SLOTS)]
+    pub compute_slots: usize,
+    /// Origins allowed to call the API from a browser (comma-separated); none by default.
+    #[arg(long, env = "HANDOVER_CORS_ORIGINS", value_delimiter = ',')]
+    pub cors_origins: Vec<String>,
+    /// Log filter (tracing's EnvFilter syntax), e.g. `info` or `handover=debug`.
+    #[arg(long, env = "HANDOVER_LOG", default_value = "info")]
+    pub log: String,
+}
+
+impl Args {
+    pub fn config(&self) -> Result<Config, CliError> {
+        if !(self.request_timeout_s.is_finite() && self.request_timeout_s > 0.0) {
+            return Err(CliError::Usage(format!(
+                "--request-timeout-s {}: must be a positive number of seconds",
+                self.request_timeout_s
+            )));
+        }
+        if self.fit_workers == 0 || self.compute_slots == 0 {
+            return Err(CliError::Usage(
+                "--fit-workers and --compute-slots must be at least 1".into(),
+            ));
+        }
+        Ok(Config {
+            addr: self.addr,
+            models_dir: self.models_dir.clone(),
+            fit_workers: self.fit_workers,
+            fit_queue: self.fit_queue,
+            max_body_bytes: self.max_body_bytes,
+            request_timeout: Duration::from_secs_f64(self.request_timeout_s),
+            compute_slots: self.compute_slots,
+            cors_origins: self.cors_origins.clone(),
+            ..Config::default()
+        })
+    }
+
+    pub fn run(self) -> Result<(), CliError> {
+        let config = self.config()?;
+        let filter = tracing_subscriber::EnvFilter::try_new(&self.log)
+            .map_err(|e| CliError::Usage(format!("--log {:?}: {e}", self.log)))?;
+        // A second initialisation (tests running the CLI in-process) keeps the first.
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_writer(std::io::stderr)
+            .try_init();
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .build()
+            .map_err(|source| CliError::Server { source })?;
+        runtime.block_on(async move {
+            tracing::info!(
+                addr = %config.addr,
+                models_dir = %config.models_dir.display(),
+                fit_workers = config.fit_workers,
+                fit_queue = config.fit_queue,
+                max_body_bytes = config.max_body_bytes,
+                request_timeout_s = config.request_timeout.as_secs_f64(),
+                compute_slots = config.compute_slots,
+                cors_origins = ?config.cors_origins,
+                "configuration"
+            );
+            let server = Server::bind(config)
+                .await
+                .map_err(|source| CliError::Server { source })?;
+            let addr = server
+                .local_addr()
+                .map_err(|source| CliError::Server { source })?;
+            let registry = &server.state().registry;
+            tracing::info!(
+                %addr,
+                models = registry.models().len(),
+                training_sets = registry.training_sets().len(),
+                skipped_files = registry.skipped().len(),
+                "listening"
+            );
+            server
+                .run(shutdown_signal())
+                .await
+                .map_err(|source| CliError::Server { source })
+        })
+    }
+}

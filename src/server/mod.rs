@@ -1,0 +1,189 @@
+//! The HTTP service (SPEC 8): REST under `/v1` for training sets and models, evaluation and
+//! one-shot prediction, health, readiness, metrics and the OpenAPI contract.
+//!
+//! - [`registry`]: training sets and models in memory, backed by the models directory.
+//! - [`fits`]: the bounded fit queue and worker threads (off the async runtime).
+//! - [`session`]: one classified stream on a model (predict requests, streaming sessions).
+//! - [`routes`]: the route table and handlers, one file per resource.
+//! - [`problem`]: RFC 9457 error bodies.
+//! - [`metrics`]: Prometheus counters.
+//!
+//! CPU-heavy request work (evaluation, prediction) runs on the blocking pool, at most
+//! [`Config::compute_slots`] at a time; fits run on their own threads.
+
+pub mod fits;
+pub mod metrics;
+pub mod problem;
+pub mod registry;
+pub mod routes;
+pub mod session;
+
+use std::future::Future;
+use std::io;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::net::TcpListener;
+use tokio::sync::Semaphore;
+
+use crate::dataset::Limits;
+use fits::FitPool;
+use metrics::Metrics;
+use registry::Registry;
+
+/// Everything `handover serve` can be told. Each field is a flag and an environment variable
+/// (see `handover serve --help`).
+#[derive(Debug, Clone)]
+pub struct Config {
+    /// Address to listen on (`HANDOVER_ADDR`).
+    pub addr: SocketAddr,
+    /// The registry's directory (`HANDOVER_MODELS_DIR`).
+    pub models_dir: PathBuf,
+    /// Fits running at once (`HANDOVER_FIT_WORKERS`).
+    pub fit_workers: usize,
+    /// Fits waiting for a worker before new ones get 429 (`HANDOVER_FIT_QUEUE`).
+    pub fit_queue: usize,
+    /// Largest request body in bytes (`HANDOVER_MAX_BODY_BYTES`).
+    pub max_body_bytes: usize,
+    /// Longest a REST request may take (`HANDOVER_REQUEST_TIMEOUT_S`).
+    pub request_timeout: Duration,
+    /// Evaluations and predictions computed at once (`HANDOVER_COMPUTE_SLOTS`).
+    pub compute_slots: usize,
+    /// Origins allowed by CORS; empty: no CORS headers (`HANDOVER_CORS_ORIGINS`).
+    pub cors_origins: Vec<String>,
+    /// Size limits of uploaded training sets.
+    pub limits: Limits,
+}
+
+impl Config {
+    pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
+    pub const DEFAULT_MODELS_DIR: &str = "models";
+    pub const DEFAULT_FIT_WORKERS: usize = 1;
+    pub const DEFAULT_FIT_QUEUE: usize = 8;
+    pub const DEFAULT_MAX_BODY_BYTES: usize = 64 * 1024 * 1024;
+    pub const DEFAULT_REQUEST_TIMEOUT_S: f64 = 120.0;
+    pub const DEFAULT_COMPUTE_SLOTS: usize = 2;
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            models_dir: PathBuf::from(Self::DEFAULT_MODELS_DIR),
+            fit_workers: Self::DEFAULT_FIT_WORKERS,
+            fit_queue: Self::DEFAULT_FIT_QUEUE,
+            max_body_bytes: Self::DEFAULT_MAX_BODY_BYTES,
+            request_timeout: Duration::from_secs_f64(Self::DEFAULT_REQUEST_TIMEOUT_S),
+            compute_slots: Self::DEFAULT_COMPUTE_SLOTS,
+            cors_origins: Vec::new(),
+            limits: Limits::default(),
+        }
+    }
+}
+
+/// What every handler shares.
+#[derive(Debug)]
+pub struct AppState {
+    pub config: Config,
+    pub registry: Arc<Registry>,
+    pub fits: FitPool,
+    pub metrics: Arc<Metrics>,
+    pub compute: Semaphore,
+}
+
+/// A server bound to its address, registry loaded, not yet serving.
+#[derive(Debug)]
+pub struct Server {
+    state: Arc<AppState>,
+    listener: TcpListener,
+}
+
+impl Server {
+    /// Loads the registry and binds the address (port 0 picks a free port).
+    pub async fn bind(config: Config) -> io::Result<Self> {
+        let dir = config.models_dir.clone();
+        let limits = config.limits;
+        let registry = tokio::task::spawn_blocking(move || Registry::open(dir, &limits))
+            .await
+            .map_err(io::Error::other)??;
+        for skipped in registry.skipped() {
+            tracing::warn!(file = %skipped.file, error = %skipped.error, "not loaded");
+        }
+        let registry = Arc::new(registry);
+        let metrics = Arc::new(Metrics::default());
+        let fits = FitPool::start(
+            config.fit_workers,
+            config.fit_queue,
+            registry.clone(),
+            metrics.clone(),
+        );
+        let listener = TcpListener::bind(config.addr).await?;
+        let compute = Semaphore::new(config.compute_slots.max(1));
+        Ok(Self {
+            state: Arc::new(AppState {
+                config,
+                registry,
+                fits,
+                metrics,
+                compute,
+            }),
+            listener,
+        })
+    }
+
+    pub fn local_addr(&self) -> io::Result<SocketAddr> {
+        self.listener.local_addr()
+    }
+
+    pub fn state(&self) -> &Arc<AppState> {
+        &self.state
+    }
+
+    /// Serves until `shutdown` completes, then lets in-flight requests finish and marks
+    /// queued and running fits `interrupted`.
+    pub async fn run(self, shutdown: impl Future<Output = ()> + Send + 'static) -> io::Result<()> {
+        let app = routes::router(self.state.clone());
+        axum::serve(
+            self.listener,
+            app.into_make_service_with_connect_info::<SocketAddr>(),
+        )
+        .with_graceful_shutdown(shutdown)
+        .await?;
+        let registry = self.state.registry.clone();
+        let marked = tokio::task::spawn_blocking(move || registry.close())
+            .await
+            .map_err(io::Error::other)?;
+        if !marked.is_empty() {
+            tracing::info!(models = ?marked, "fits marked interrupted");
+        }
+        tracing::info!("stopped");
+        Ok(())
+    }
+}
+
+/// Completes on SIGINT (Ctrl-C) or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        if tokio::signal::ctrl_c().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let terminate = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let terminate = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {},
+        () = terminate => {},
+    }
+    tracing::info!("shutdown signal received; finishing in-flight requests");
+}

@@ -1,0 +1,627 @@
+//! The registry: training sets and models in memory, backed by the models directory.
+//!
+//! Layout of the models directory:
+//! - `{id}.model.json`: a fitted [`Model`] (versioned), exactly what `GET
+//!   /v1/models/{id}/export` returns.
+//! - `{id}.record.json`: the model resource's bookkeeping ([`ModelRecord`]: name, training
+//!   set, status, times, error). A model file without a record (the demo model, a file copied
+//!   in by hand) is served as a ready model.
+//! - `training-sets/{id}.json`: an uploaded training set in the JSON form of SPEC 4.
+//! - `.tmp-*`: a write in progress, removed at start-up.
+//!
+//! Every write is atomic ([`files::write_atomic`]). Start-up loads every valid file and lists
+//! the others in [`Registry::skipped`] without touching them; a fit that was queued or running
+//! when the server stopped is marked `interrupted`.
+
+pub mod files;
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::io;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, RwLock};
+
+use serde::{Deserialize, Serialize};
+
+use crate::classify::Classifier;
+use crate::dataset::{Format, Limits, Summary, TrainingSet, read_training_set};
+use crate::model::{Model, ModelOptions};
+use files::{modified, now, remove, remove_temporaries, valid_id, write_atomic};
+
+/// Version of [`ModelRecord`] files.
+pub const RECORD_VERSION: u32 = 1;
+const MODEL_SUFFIX: &str = ".model.json";
+const RECORD_SUFFIX: &str = ".record.json";
+const SETS_DIR: &str = "training-sets";
+
+/// Where a model is in its life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    Queued,
+    Fitting,
+    Ready,
+    Failed,
+    Interrupted,
+}
+
+impl Status {
+    pub const ALL: [Status; 5] = [
+        Status::Queued,
+        Status::Fitting,
+        Status::Ready,
+        Status::Failed,
+        Status::Interrupted,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Status::Queued => "queued",
+            Status::Fitting => "fitting",
+            Status::Ready => "ready",
+            Status::Failed => "failed",
+            Status::Interrupted => "interrupted",
+        }
+    }
+}
+
+/// The bookkeeping of one model, stored as `{id}.record.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelRecord {
+    pub format_version: u32,
+    pub id: String,
+    pub name: String,
+    /// Id of the training set it was fitted from (`None` for an imported model).
+    pub training_set: Option<String>,
+    pub status: Status,
+    pub created_at: String,
+    pub updated_at: String,
+    /// Options as requested (the fitted model's `options` hold the calibrated thresholds).
+    pub options: ModelOptions,
+    /// Why the fit failed or was interrupted.
+    pub error: Option<String>,
+}
+
+/// A ready model and its classifier, built once and shared by every request and session.
+#[derive(Debug)]
+pub struct ReadyModel {
+    pub model: Model,
+    pub classifier: Classifier,
+}
+
+impl ReadyModel {
+    pub fn new(model: Model) -> Self {
+        let classifier = model.classifier();
+        Self { model, classifier }
+    }
+}
+
+/// One model in the registry.
+#[derive(Debug)]
+pub struct ModelEntry {
+    record: Mutex<ModelRecord>,
+    ready: RwLock<Option<Arc<ReadyModel>>>,
+    /// Fit progress in [0, 1], as `f64` bits.
+    progress: AtomicU64,
+    deleted: AtomicBool,
+}
+
+impl ModelEntry {
+    fn new(record: ModelRecord, ready: Option<Arc<ReadyModel>>) -> Self {
+        let progress = if record.status == Status::Ready {
+            1.0
+        } else {
+            0.0
+        };
+        Self {
+            record: Mutex::new(record),
+            ready: RwLock::new(ready),
+            progress: AtomicU64::new(f64::to_bits(progress)),
+            deleted: AtomicBool::new(false),
+        }
+    }
+
+    pub fn record(&self) -> ModelRecord {
+        lock(&self.record).clone()
+    }
+
+    pub fn id(&self) -> String {
+        lock(&self.record).id.clone()
+    }
+
+    pub fn status(&self) -> Status {
+        lock(&self.record).status
+    }
+
+    pub fn ready(&self) -> Option<Arc<ReadyModel>> {
+        self.ready.read().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+
+    pub fn progress(&self) -> f64 {
+        f64::from_bits(self.progress.load(Ordering::Relaxed))
+    }
+
+    pub fn set_progress(&self, p: f64) {
+        self.progress
+            .store(p.clamp(0.0, 1.0).to_bits(), Ordering::Relaxed);
+    }
+
+    pub fn is_deleted(&self) -> bool {
+        self.deleted.load(Ordering::Relaxed)
+    }
+}
+
+/// A stored training set.
+#[derive(Debug)]
+pub struct StoredSet {
+    pub id: String,
+    pub created_at: String,
+    pub set: TrainingSet,
+    pub summary: Summary,
+}
+
+/// A file in the models directory that was not loaded, and why.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct SkippedFile {
+    pub file: String,
+    pub error: String,
+}
+
+/// Training sets and models, in memory and on disk.
+#[derive(Debug)]
+pub struct Registry {
+    dir: PathBuf,
+    sets: RwLock<BTreeMap<String, Arc<StoredSet>>>,
+    models: RwLock<BTreeMap<String, Arc<ModelEntry>>>,
+    skipped: Vec<SkippedFile>,
+    /// Set at shutdown: fits finishing after it are discarded (they were marked interrupted).
+    closing: AtomicBool,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl Registry {
+    /// Opens (creating if needed) the models directory `dir` and loads what it holds.
+    pub fn open(dir: impl Into<PathBuf>, limits: &Limits) -> io::Result<Self> {
+        let dir = dir.into();
+        let sets_dir = dir.join(SETS_DIR);
+        fs::create_dir_all(&sets_dir)?;
+        remove_temporaries(&dir)?;
+        remove_temporaries(&sets_dir)?;
+        let mut skipped = Vec::new();
+        let sets = load_sets(&sets_dir, limits, &mut skipped)?;
+        let models = load_models(&dir, &mut skipped)?;
+        Ok(Self {
+            dir,
+            sets: RwLock::new(sets),
+            models: RwLock::new(models),
+            skipped,
+            closing: AtomicBool::new(false),
+        })
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Files found at start-up that were not loaded.
+    pub fn skipped(&self) -> &[SkippedFile] {
+        &self.skipped
+    }
+
+    fn set_path(&self, id: &str) -> PathBuf {
+        self.dir.join(SETS_DIR).join(format!("{id}.json"))
+    }
+
+    fn model_path(&self, id: &str) -> PathBuf {
+        self.dir.join(format!("{id}{MODEL_SUFFIX}"))
+    }
+
+    fn record_path(&self, id: &str) -> PathBuf {
+        self.dir.join(format!("{id}{RECORD_SUFFIX}"))
+    }
+
+    /// Stores a validated training set under a new id.
+    pub fn add_training_set(&self, set: TrainingSet) -> io::Result<Arc<StoredSet>> {
+        let id = files::new_id("ts-");
+        let bytes = serde_json::to_vec(&set.to_doc()).map_err(io::Error::other)?;
+        write_atomic(&self.set_path(&id), &bytes)?;
+        let stored = Arc::new(StoredSet {
+            id: id.clone(),
+            created_at: now(),
+            summary: set.summary(),
+            set,
+        });
+        self.sets
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(id, stored.clone());
+        Ok(stored)
+    }
+
+    pub fn training_sets(&self) -> Vec<Arc<StoredSet>> {
+        let sets = self.sets.read().unwrap_or_else(|e| e.into_inner());
+        sets.values().cloned().collect()
+    }
+
+    pub fn training_set(&self, id: &str) -> Option<Arc<StoredSet>> {
+        let sets = self.sets.read().unwrap_or_else(|e| e.into_inner());
+        sets.get(id).cloned()
+    }
+
+    /// Deletes a training set; models fitted from it are kept. `false` if there was none.
+    pub fn delete_training_set(&self, id: &str) -> io::Result<bool> {
+        if !valid_id(id) {
+            return Ok(false);
+        }
+        let mut sets = self.sets.write().unwrap_or_else(|e| e.into_inner());
+        if !sets.contains_key(id) {
+            return Ok(false);
+        }
+        remove(&self.set_path(id))?;
+        sets.remove(id);
+        Ok(true)
+    }
+
+    /// Records a new model to be fitted from `training_set`, status `queued`.
+    pub fn create_model(
+        &self,
+        name: String,
+        training_set: &str,
+        options: ModelOptions,
+    ) -> io::Result<Arc<ModelEntry>> {
+        let id = files::new_id("m-");
+        let at = now();
+        let record = ModelRecord {
+            format_version: RECORD_VERSION,
+            id: id.clone(),
+            name,
+            training_set: Some(training_set.to_string()),
+            status: Status::Queued,
+            created_at: at.clone(),
+            updated_at: at,
+            options,
+            error: None,
+        };
+        self.write_record(&record)?;
+        let entry = Arc::new(ModelEntry::new(record, None));
+        self.models
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(id, entry.clone());
+        Ok(entry)
+    }
+
+    /// Stores a model file from elsewhere under a new id, ready at once.
+    pub fn import_model(&self, model: Model, name: Option<String>) -> io::Result<Arc<ModelEntry>> {
+        let id = files::new_id("m-");
+        let at = now();
+        let record = ModelRecord {
+            format_version: RECORD_VERSION,
+            id: id.clone(),
+            name: name.unwrap_or_else(|| model.name.clone()),
+            training_set: None,
+            status: Status::Ready,
+            created_at: at.clone(),
+            updated_at: at,
+            options: model.options.clone(),
+            error: None,
+        };
+        let bytes = serde_json::to_vec(&model).map_err(io::Error::other)?;
+        write_atomic(&self.model_path(&id), &bytes)?;
+        self.write_record(&record)?;
+        let entry = Arc::new(ModelEntry::new(
+            record,
+            Some(Arc::new(ReadyModel::new(model))),
+        ));
+        self.models
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(id, entry.clone());
+        Ok(entry)
+    }
+
+    pub fn models(&self) -> Vec<Arc<ModelEntry>> {
+        let models = self.models.read().unwrap_or_else(|e| e.into_inner());
+        models.values().cloned().collect()
+    }
+
+    pub fn model(&self, id: &str) -> Option<Arc<ModelEntry>> {
+        let models = self.models.read().unwrap_or_else(|e| e.into_inner());
+        models.get(id).cloned()
+    }
+
+    /// Deletes a model (a running fit's result is discarded). `false` if there was none.
+    pub fn delete_model(&self, id: &str) -> io::Result<bool> {
+        let Some(entry) = self.model(id) else {
+            return Ok(false);
+        };
+        let record = lock(&entry.record);
+        if entry.is_deleted() {
+            return Ok(false);
+        }
+        // Record first: an orphaned model file is served again, an orphaned record would be
+        // reported as a missing model file.
+        remove(&self.record_path(id))?;
+        remove(&self.model_path(id))?;
+        entry.deleted.store(true, Ordering::Relaxed);
+        drop(record);
+        self.models
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .remove(id);
+        Ok(true)
+    }
+
+    fn write_record(&self, record: &ModelRecord) -> io::Result<()> {
+        let bytes = serde_json::to_vec_pretty(record).map_err(io::Error::other)?;
+        write_atomic(&self.record_path(&record.id), &bytes)
+    }
+
+    /// Moves a model to `status` (with `error`), on disk first. Does nothing to a deleted
+    /// model, or once the registry is closing.
+    pub fn set_status(
+        &self,
+        entry: &ModelEntry,
+        status: Status,
+        error: Option<String>,
+    ) -> io::Result<()> {
+        let mut record = lock(&entry.record);
+        if entry.is_deleted() || self.closing.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        let mut next = record.clone();
+        next.status = status;
+        next.error = error;
+        next.updated_at = now();
+        self.write_record(&next)?;
+        *record = next;
+        Ok(())
+    }
+
+    /// Stores a finished fit: the model file, then the record as `ready`. Returns `false` when
+    /// the model was deleted or the registry is closing, and nothing was written.
+    pub fn finish_fit(&self, entry: &ModelEntry, model: Model) -> io::Result<bool> {
+        let mut record = lock(&entry.record);
+        if entry.is_deleted() || self.closing.load(Ordering::Relaxed) {
+            return Ok(false);
+        }
+        let bytes = serde_json::to_vec(&model).map_err(io::Error::other)?;
+        write_atomic(&self.model_path(&record.id), &bytes)?;
+        let mut next = record.clone();
+        next.status = Status::Ready;
+        next.error = None;
+        next.updated_at = now();
+        self.write_record(&next)?;
+        *entry.ready.write().unwrap_or_else(|e| e.into_inner()) =
+            Some(Arc::new(ReadyModel::new(model)));
+        entry.set_progress(1.0);
+        *record = next;
+        Ok(true)
+    }
+
+    /// At shutdown: marks every queued or running fit `interrupted` and discards any fit that
+    /// finishes later. Returns the ids marked.
+    pub fn close(&self) -> Vec<String> {
+        let mut marked = Vec::new();
+        for entry in self.models() {
+            let mut record = lock(&entry.record);
+            if entry.is_deleted() || !matches!(record.status, Status::Queued | Status::Fitting) {
+                continue;
+            }
+            let mut next = record.clone();
+            next.status = Status::Interrupted;
+            next.error = Some("the server stopped before the fit finished".into());
+            next.updated_at = now();
+            if let Err(e) = self.write_record(&next) {
+                tracing::error!(model = %next.id, error = %e, "cannot record the interruption");
+            }
+            marked.push(next.id.clone());
+            *record = next;
+        }
+        self.closing.store(true, Ordering::Relaxed);
+        marked
+    }
+
+    /// Number of models in each status.
+    pub fn status_counts(&self) -> [(Status, usize); 5] {
+        let mut counts = Status::ALL.map(|s| (s, 0));
+        for entry in self.models() {
+            let s = entry.status();
+            if let Some(c) = counts.iter_mut().find(|(k, _)| *k == s) {
+                c.1 += 1;
+            }
+        }
+        counts
+    }
+}
+
+fn file_name(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+fn load_sets(
+    dir: &Path,
+    limits: &Limits,
+    skipped: &mut Vec<SkippedFile>,
+) -> io::Result<BTreeMap<String, Arc<StoredSet>>> {
+    let mut sets = BTreeMap::new();
+    for entry in fs::read_dir(dir)? {
+        let path = entry?.path();
+        let name = format!("{SETS_DIR}/{}", file_name(&path));
+        let Some(id) = file_name(&path).strip_suffix(".json").map(str::to_owned) else {
+            continue;
+        };
+        if !valid_id(&id) {
+            skipped.push(SkippedFile {
+                file: name,
+                error: "file name is not a valid training set id".into(),
+            });
+            continue;
+        }
+        let loaded = fs::read(&path)
+            .map_err(|e| e.to_string())
+            .and_then(|bytes| {
+                read_training_set(&bytes, Format::Json, limits).map_err(|e| e.to_string())
+            });
+        match loaded {
+            Ok(set) => {
+                let stored = StoredSet {
+                    id: id.clone(),
+                    created_at: modified(&path),
+                    summary: set.summary(),
+                    set,
+                };
+                sets.insert(id, Arc::new(stored));
+            }
+            Err(error) => {
+                tracing::warn!(file = %name, %error, "training set not loaded");
+                skipped.push(SkippedFile { file: name, error });
+            }
+        }
+    }
+    Ok(sets)
+}
+
+fn load_models(
+    dir: &Path,
+    skipped: &mut Vec<SkippedFile>,
+) -> io::Result<BTreeMap<String, Arc<ModelEntry>>> {
+    let mut records = BTreeMap::new();
+    let mut model_files = BTreeMap::new();
+    for entry in fs::read_dir(dir)? {
+        let path = entry?.path();
+        if path.is_dir() {
+            continue;
+        }
+        let name = file_name(&path);
+        let (id, is_record) = if let Some(id) = name.strip_suffix(RECORD_SUFFIX) {
+            (id.to_owned(), true)
+        } else if let Some(id) = name.strip_suffix(MODEL_SUFFIX) {
+            (id.to_owned(), false)
+        } else {
+            if name.ends_with(".json") {
+                skipped.push(SkippedFile {
+                    file: name,
+                    error: format!(
+                        "not a registry file (expected {{id}}{MODEL_SUFFIX} or {{id}}{RECORD_SUFFIX})"
+                    ),
+                });
+            }
+            continue;
+        };
+        if !valid_id(&id) {
+            skipped.push(SkippedFile {
+                file: name,
+                error: "file name is not a valid model id".into(),
+            });
+            continue;
+        }
+        if is_record {
+            records.insert(id, path);
+        } else {
+            model_files.insert(id, path);
+        }
+    }
+
+    let mut models = BTreeMap::new();
+    for (id, path) in &records {
+        let record = match fs::read(path)
+            .map_err(|e| e.to_string())
+            .and_then(|b| serde_json::from_slice::<ModelRecord>(&b).map_err(|e| e.to_string()))
+        {
+            Ok(r) if r.format_version != RECORD_VERSION => Err(format!(
+                "record format version {} is not supported (this build reads {RECORD_VERSION})",
+                r.format_version
+            )),
+            Ok(r) if r.id != *id => Err(format!("record names id {:?}, not {id:?}", r.id)),
+            other => other,
+        };
+        let mut record = match record {
+            Ok(r) => r,
+            Err(error) => {
+                tracing::warn!(file = %file_name(path), %error, "model record not loaded");
+                skipped.push(SkippedFile {
+                    file: file_name(path),
+                    error,
+                });
+                continue;
+            }
+        };
+        let mut ready = None;
+        match record.status {
+            Status::Ready => match model_files.get(id).map(|p| read_model(p)) {
+                Some(Ok(model)) => ready = Some(Arc::new(ReadyModel::new(model))),
+                Some(Err(error)) => {
+                    skipped.push(SkippedFile {
+                        file: format!("{id}{MODEL_SUFFIX}"),
+                        error: error.clone(),
+                    });
+                    record.status = Status::Failed;
+                    record.error = Some(format!("model file not loaded: {error}"));
+                }
+                None => {
+                    record.status = Status::Failed;
+                    record.error = Some(format!("model file {id}{MODEL_SUFFIX} is missing"));
+                }
+            },
+            Status::Queued | Status::Fitting => {
+                record.status = Status::Interrupted;
+                record.error = Some("the server stopped before the fit finished".into());
+                record.updated_at = now();
+                let bytes = serde_json::to_vec_pretty(&record).map_err(io::Error::other)?;
+                write_atomic(path, &bytes)?;
+            }
+            Status::Failed | Status::Interrupted => {}
+        }
+        if record.status == Status::Failed && ready.is_none() {
+            tracing::warn!(model = %id, error = ?record.error, "model not ready");
+        }
+        models.insert(id.clone(), Arc::new(ModelEntry::new(record, ready)));
+    }
+    for (id, path) in &model_files {
+        if records.contains_key(id) {
+            continue;
+        }
+        match read_model(path) {
+            Ok(model) => {
+                let at = modified(path);
+                let record = ModelRecord {
+                    format_version: RECORD_VERSION,
+                    id: id.clone(),
+                    name: model.name.clone(),
+                    training_set: None,
+                    status: Status::Ready,
+                    created_at: at.clone(),
+                    updated_at: at,
+                    options: model.options.clone(),
+                    error: None,
+                };
+                let ready = Arc::new(ReadyModel::new(model));
+                models.insert(id.clone(), Arc::new(ModelEntry::new(record, Some(ready))));
+            }
+            Err(error) => {
+                tracing::warn!(file = %file_name(path), %error, "model file not loaded");
+                skipped.push(SkippedFile {
+                    file: file_name(path),
+                    error,
+                });
+            }
+        }
+    }
+    Ok(models)
+}
+
+/// Reads and checks a model file.
+pub fn read_model(path: &Path) -> Result<Model, String> {
+    let bytes = fs::read(path).map_err(|e| e.to_string())?;
+    let model = Model::from_json(&bytes).map_err(|e| e.to_string())?;
+    model.check().map_err(|e| e.to_string())?;
+    Ok(model)
+}

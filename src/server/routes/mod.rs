@@ -1,0 +1,263 @@
+//! The route table and what every handler shares: body parsing into problems, content types,
+//! and the middleware stack (request ids, tracing, metrics, problem bodies for every error,
+//! compression, optional CORS, timeout, body limit, panic catching).
+//!
+//! [`ROUTES`] is the one list of every route and method; the router is built from it and a
+//! test compares it with `openapi.yaml`.
+
+pub mod models;
+pub mod ops;
+pub mod predict;
+pub mod training_sets;
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use axum::Router;
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{MatchedPath, Request, State};
+use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{MethodFilter, MethodRouter, on};
+use serde::de::DeserializeOwned;
+use tower::ServiceBuilder;
+use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::compression::CompressionLayer;
+use tower_http::cors::{AllowOrigin, CorsLayer};
+use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::timeout::TimeoutLayer;
+use tower_http::trace::{DefaultOnResponse, TraceLayer};
+use tracing::Level;
+
+use super::AppState;
+use super::problem::{Problem, problem_fallback};
+
+/// Shared state as handlers take it.
+pub type AppStateRef = State<Arc<AppState>>;
+
+/// Every route: method and path (axum syntax, as in openapi.yaml).
+pub const ROUTES: &[(&str, &str)] = &[
+    ("GET", "/healthz"),
+    ("GET", "/readyz"),
+    ("GET", "/metrics"),
+    ("GET", "/openapi.yaml"),
+    ("POST", "/v1/training-sets"),
+    ("GET", "/v1/training-sets"),
+    ("GET", "/v1/training-sets/{id}"),
+    ("DELETE", "/v1/training-sets/{id}"),
+    ("POST", "/v1/models"),
+    ("GET", "/v1/models"),
+    ("POST", "/v1/models/import"),
+    ("GET", "/v1/models/{id}"),
+    ("DELETE", "/v1/models/{id}"),
+    ("GET", "/v1/models/{id}/export"),
+    ("POST", "/v1/models/{id}/evaluate"),
+    ("POST", "/v1/models/{id}/predict"),
+];
+
+fn handler(method: &str, path: &str) -> MethodRouter<Arc<AppState>> {
+    use axum::routing::{delete, get, post};
+    match (method, path) {
+        ("GET", "/healthz") => get(ops::healthz),
+        ("GET", "/readyz") => get(ops::readyz),
+        ("GET", "/metrics") => get(ops::metrics),
+        ("GET", "/openapi.yaml") => get(ops::openapi),
+        ("POST", "/v1/training-sets") => post(training_sets::create),
+        ("GET", "/v1/training-sets") => get(training_sets::list),
+        ("GET", "/v1/training-sets/{id}") => get(training_sets::get),
+        ("DELETE", "/v1/training-sets/{id}") => delete(training_sets::delete),
+        ("POST", "/v1/models") => post(models::create),
+        ("GET", "/v1/models") => get(models::list),
+        ("POST", "/v1/models/import") => post(models::import),
+        ("GET", "/v1/models/{id}") => get(models::get),
+        ("DELETE", "/v1/models/{id}") => delete(models::delete),
+        ("GET", "/v1/models/{id}/export") => get(models::export),
+        ("POST", "/v1/models/{id}/evaluate") => post(predict::evaluate),
+        ("POST", "/v1/models/{id}/predict") => post(predict::predict),
+        _ => on(MethodFilter::GET, ops::unrouted),
+    }
+}
+
+/// The application with its middleware.
+pub fn router(state: Arc<AppState>) -> Router {
+    let mut router = Router::new();
+    let mut paths: Vec<&str> = ROUTES.iter().map(|(_, p)| *p).collect();
+    paths.dedup();
+    for path in paths {
+        let mut methods: Option<MethodRouter<Arc<AppState>>> = None;
+        for (m, _) in ROUTES.iter().filter(|(_, p)| *p == path) {
+            let h = handler(m, path);
+            methods = Some(match methods {
+                None => h,
+                Some(existing) => existing.merge(h),
+            });
+        }
+        if let Some(methods) = methods {
+            router = router.route(path, methods);
+        }
+    }
+    let config = &state.config;
+    let cors = (!config.cors_origins.is_empty()).then(|| {
+        let origins: Vec<HeaderValue> = config
+            .cors_origins
+            .iter()
+            .filter_map(|o| HeaderValue::from_str(o).ok())
+            .collect();
+        CorsLayer::new()
+            .allow_origin(AllowOrigin::list(origins))
+            .allow_methods([Method::GET, Method::POST, Method::DELETE])
+            .allow_headers([header::CONTENT_TYPE, header::AUTHORIZATION])
+    });
+    // Innermost first: every `layer` call wraps what is above it.
+    router
+        .fallback(ops::unrouted)
+        .layer(axum::extract::DefaultBodyLimit::max(config.max_body_bytes))
+        .layer(TimeoutLayer::with_status_code(
+            StatusCode::REQUEST_TIMEOUT,
+            config.request_timeout,
+        ))
+        .layer(ServiceBuilder::new().option_layer(cors))
+        .layer(CompressionLayer::new())
+        .layer(CatchPanicLayer::custom(|_| {
+            Problem::internal("internal error while handling the request").into_response()
+        }))
+        .layer(middleware::map_response(problem_fallback))
+        .layer(middleware::from_fn_with_state(state.clone(), track))
+        .layer(PropagateRequestIdLayer::x_request_id())
+        .layer(
+            TraceLayer::new_for_http()
+                .make_span_with(|request: &Request| {
+                    let id = request
+                        .headers()
+                        .get("x-request-id")
+                        .and_then(|v| v.to_str().ok())
+                        .unwrap_or("-");
+                    tracing::info_span!("request", method = %request.method(), uri = %request.uri().path(), id)
+                })
+                .on_response(DefaultOnResponse::new().level(Level::INFO)),
+        )
+        .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid))
+        .with_state(state)
+}
+
+/// Counts every request by method, route template and status.
+async fn track(State(state): AppStateRef, request: Request, next: Next) -> Response {
+    let method = request.method().as_str().to_owned();
+    let route = request
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or_else(|| "unmatched".to_owned(), |p| p.as_str().to_owned());
+    let start = Instant::now();
+    let response = next.run(request).await;
+    state.metrics.record_request(
+        &method,
+        &route,
+        response.status().as_u16(),
+        start.elapsed().as_secs_f64(),
+    );
+    response
+}
+
+/// The request body, or a problem naming the limit it broke.
+pub fn body(body: Result<Bytes, BytesRejection>, limit: usize) -> Result<Bytes, Problem> {
+    body.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            Problem::new(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                "too-large",
+                format!(
+                    "request body exceeds the limit of {limit} bytes (HANDOVER_MAX_BODY_BYTES)"
+                ),
+            )
+        } else {
+            Problem::new(e.status(), "body", e.body_text())
+        }
+    })
+}
+
+/// The media type of the request without parameters, lower-case.
+pub fn media_type(headers: &HeaderMap) -> Option<String> {
+    let value = headers.get(header::CONTENT_TYPE)?.to_str().ok()?;
+    Some(
+        value
+            .split(';')
+            .next()
+            .unwrap_or("")
+            .trim()
+            .to_ascii_lowercase(),
+    )
+}
+
+/// Refuses any media type but `expected` with 415.
+pub fn require_media_type(headers: &HeaderMap, expected: &[&str]) -> Result<String, Problem> {
+    match media_type(headers) {
+        Some(m) if expected.contains(&m.as_str()) => Ok(m),
+        found => Err(Problem::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "unsupported-media-type",
+            format!(
+                "Content-Type must be {}, got {}",
+                expected.join(" or "),
+                found.map_or("none".to_string(), |m| format!("{m:?}"))
+            ),
+        )),
+    }
+}
+
+/// Parses a JSON body; a failure names the JSON pointer it happened at.
+pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, Problem> {
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    let value =
+        serde_path_to_error::deserialize(&mut de).map_err(|e| Problem::malformed_json(&e))?;
+    de.end().map_err(|e| {
+        Problem::new(
+            StatusCode::BAD_REQUEST,
+            "malformed-json",
+            format!("trailing characters after the JSON value: {e}"),
+        )
+    })?;
+    Ok(value)
+}
+
+/// A JSON response with a status.
+pub fn json<T: serde::Serialize>(status: StatusCode, value: &T) -> Response {
+    match serde_json::to_vec(value) {
+        Ok(bytes) => (
+            status,
+            [(
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("application/json"),
+            )],
+            bytes,
+        )
+            .into_response(),
+        Err(e) => Problem::internal(format!("cannot encode the response: {e}")).into_response(),
+    }
+}
+
+/// Runs CPU-heavy work on the blocking pool, at most `compute_slots` at a time.
+pub async fn compute<T: Send + 'static>(
+    state: &AppState,
+    work: impl FnOnce() -> T + Send + 'static,
+) -> Result<T, Problem> {
+    let _permit = state
+        .compute
+        .acquire()
+        .await
+        .map_err(|_| Problem::internal("the server is shutting down"))?;
+    tokio::task::spawn_blocking(work)
+        .await
+        .map_err(|_| Problem::internal("internal error while computing the response"))
+}
+
+/// Runs blocking file work on the blocking pool.
+pub async fn blocking<T: Send + 'static>(
+    work: impl FnOnce() -> std::io::Result<T> + Send + 'static,
+) -> Result<T, Problem> {
+    tokio::task::spawn_blocking(work)
+        .await
+        .map_err(|_| Problem::internal("internal error while writing to the models directory"))?
+        .map_err(|e| Problem::internal(format!("models directory: {e}")))
+}

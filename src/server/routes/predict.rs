@@ -1,0 +1,158 @@
+//! Using a ready model: `POST /v1/models/{id}/evaluate` (labelled test trajectories through the
+//! streaming classifier, SPEC 7 metrics) and `POST /v1/models/{id}/predict` (a partial
+//! trajectory: classifier state, events, and the prediction once nominated).
+
+use axum::body::Bytes;
+use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::{Path, Query};
+use axum::http::{HeaderMap, StatusCode};
+use axum::response::Response;
+use serde::{Deserialize, Serialize};
+
+use super::models::find_ready;
+use super::{AppStateRef, body, compute, json, parse_json, require_media_type};
+use crate::classify::{DecisionOverrides, Event};
+use crate::dataset::{Format, SampleDoc, read_training_set};
+use crate::evaluate::report::{EvaluateError, evaluate as evaluate_model};
+use crate::server::problem::{FieldError, Problem};
+use crate::server::session::{PredictionDoc, Session, StateDoc};
+
+fn decision_problem(pointer_base: &str, e: crate::classify::InvalidParam) -> Problem {
+    Problem::invalid_field(
+        format!("{pointer_base}{}", e.field),
+        format!("{} {}", e.value, e.reason),
+    )
+}
+
+/// `POST /v1/models/{id}/evaluate`: the body is a labelled test set (JSON or CSV); query
+/// parameters override decision parameters (`?theta_nom=0.8`).
+pub async fn evaluate(
+    state: AppStateRef,
+    Path(id): Path<String>,
+    query: Result<Query<DecisionOverrides>, QueryRejection>,
+    headers: HeaderMap,
+    raw: Result<Bytes, BytesRejection>,
+) -> Result<Response, Problem> {
+    let Query(overrides) =
+        query.map_err(|e| Problem::new(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
+    let ready = find_ready(&state, &id)?;
+    let format = match require_media_type(&headers, &["application/json", "text/csv"])?.as_str() {
+        "text/csv" => Format::Csv,
+        _ => Format::Json,
+    };
+    let bytes = body(raw, state.config.max_body_bytes)?;
+    let params = ready
+        .model
+        .options
+        .decision
+        .with(&overrides)
+        .map_err(|e| decision_problem("?", e))?;
+    let limits = state.config.limits;
+    let report = compute(&state, move || {
+        let test = read_training_set(&bytes, format, &limits).map_err(Problem::from)?;
+        evaluate_model(&ready.model, &test, params).map_err(|e| match e {
+            EvaluateError::UnknownLabel { index, .. } => {
+                Problem::invalid_field(format!("/conditions/{index}/label"), e.to_string())
+            }
+            other => Problem::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "validation",
+                other.to_string(),
+            ),
+        })
+    })
+    .await??;
+    Ok(json(StatusCode::OK, &report))
+}
+
+/// Most samples in one predict request.
+pub const MAX_PREDICT_SAMPLES: usize = 20_000;
+
+/// Body of `POST /v1/models/{id}/predict`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PredictRequest {
+    /// The trajectory so far, oldest first.
+    pub samples: Vec<SampleDoc>,
+    /// Overrides of the model's decision parameters.
+    #[serde(default)]
+    pub decision: DecisionOverrides,
+}
+
+/// What `POST /v1/models/{id}/predict` answers.
+#[derive(Debug, Serialize)]
+pub struct PredictResponse {
+    pub state: StateDoc,
+    /// Every elimination and nomination, in order.
+    pub events: Vec<Event>,
+    /// The rollout from the last sample, when a condition is nominated.
+    pub prediction: Option<PredictionDoc>,
+}
+
+/// `POST /v1/models/{id}/predict`.
+pub async fn predict(
+    state: AppStateRef,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    raw: Result<Bytes, BytesRejection>,
+) -> Result<Response, Problem> {
+    let ready = find_ready(&state, &id)?;
+    require_media_type(&headers, &["application/json"])?;
+    let bytes = body(raw, state.config.max_body_bytes)?;
+    let request: PredictRequest = parse_json(&bytes)?;
+    if request.samples.is_empty() || request.samples.len() > MAX_PREDICT_SAMPLES {
+        return Err(Problem::invalid_field(
+            "/samples".into(),
+            format!(
+                "{} samples; a request has 1 to {MAX_PREDICT_SAMPLES}",
+                request.samples.len()
+            ),
+        ));
+    }
+    let params = ready
+        .model
+        .options
+        .decision
+        .with(&request.decision)
+        .map_err(|e| decision_problem("/decision/", e))?;
+    let n = request.samples.len() as u64;
+    let response = compute(&state, move || {
+        let mut session = Session::new(ready, params);
+        let mut events = Vec::new();
+        let mut errors = Vec::new();
+        for (s, sample) in request.samples.iter().enumerate() {
+            match session.push(sample) {
+                Ok(()) => events.extend(session.events()),
+                Err(issues) => errors.extend(issues.into_iter().map(|i| FieldError {
+                    pointer: format!("/samples/{s}/{}", i.field),
+                    detail: i.message,
+                    line: None,
+                })),
+            }
+        }
+        if !errors.is_empty() {
+            let total = errors.len();
+            return Err(Problem::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "validation",
+                format!(
+                    "{total} problem{} in the samples",
+                    if total == 1 { "" } else { "s" }
+                ),
+            )
+            .with_errors(errors));
+        }
+        let prediction = session.prediction();
+        Ok(PredictResponse {
+            state: session.state(),
+            events,
+            prediction,
+        })
+    })
+    .await??;
+    state
+        .metrics
+        .samples_total
+        .fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+    Ok(json(StatusCode::OK, &response))
+}

@@ -1,0 +1,145 @@
+//! `/v1/training-sets`: upload (JSON of SPEC 4 or CSV), list, get, delete.
+
+use std::sync::Arc;
+
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{Path, Query};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::{Deserialize, Serialize};
+
+use super::{AppStateRef, blocking, body, compute, json, require_media_type};
+use crate::dataset::{ConditionSummary, Format, read_training_set};
+use crate::server::problem::Problem;
+use crate::server::registry::StoredSet;
+
+/// A stored training set as the API shows it.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrainingSetResource {
+    pub id: String,
+    pub name: String,
+    pub created_at: String,
+    pub conditions: Vec<ConditionSummary>,
+    pub trajectories: usize,
+    pub samples: usize,
+    pub links: Links,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Links {
+    #[serde(rename = "self")]
+    pub self_: String,
+}
+
+impl From<&StoredSet> for TrainingSetResource {
+    fn from(s: &StoredSet) -> Self {
+        Self {
+            id: s.id.clone(),
+            name: s.summary.name.clone(),
+            created_at: s.created_at.clone(),
+            trajectories: s.summary.conditions.iter().map(|c| c.trajectories).sum(),
+            samples: s.summary.total_samples,
+            conditions: s.summary.conditions.clone(),
+            links: Links {
+                self_: format!("/v1/training-sets/{}", s.id),
+            },
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UploadQuery {
+    /// Name of the set when the body does not give one (CSV has no place for it).
+    pub name: Option<String>,
+}
+
+/// Longest name of a training set or model.
+pub const MAX_NAME_LEN: usize = 200;
+
+/// Checks a user-given name.
+pub fn check_name(name: &str, pointer: &str) -> Result<(), Problem> {
+    if name.is_empty() || name.len() > MAX_NAME_LEN || name.chars().any(char::is_control) {
+        return Err(Problem::invalid_field(
+            pointer.to_string(),
+            format!("a name has 1 to {MAX_NAME_LEN} characters, none of them control characters"),
+        ));
+    }
+    Ok(())
+}
+
+/// `POST /v1/training-sets`.
+pub async fn create(
+    state: AppStateRef,
+    query: Result<Query<UploadQuery>, axum::extract::rejection::QueryRejection>,
+    headers: HeaderMap,
+    raw: Result<Bytes, BytesRejection>,
+) -> Result<Response, Problem> {
+    let Query(query) =
+        query.map_err(|e| Problem::new(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
+    let format = match require_media_type(&headers, &["application/json", "text/csv"])?.as_str() {
+        "text/csv" => Format::Csv,
+        _ => Format::Json,
+    };
+    let bytes = body(raw, state.config.max_body_bytes)?;
+    if let Some(name) = &query.name {
+        check_name(name, "?name")?;
+    }
+    let limits = state.config.limits;
+    let mut set = compute(&state, move || read_training_set(&bytes, format, &limits))
+        .await?
+        .map_err(Problem::from)?;
+    if let Some(name) = query.name {
+        set.name = name;
+    }
+    check_name(&set.name, "/name")?;
+    let registry = state.registry.clone();
+    let stored = blocking(move || registry.add_training_set(set)).await?;
+    tracing::info!(training_set = %stored.id, name = %stored.summary.name, "training set stored");
+    let resource = TrainingSetResource::from(stored.as_ref());
+    let mut response = json(StatusCode::CREATED, &resource);
+    if let Ok(v) = HeaderValue::from_str(&resource.links.self_) {
+        response.headers_mut().insert(header::LOCATION, v);
+    }
+    Ok(response)
+}
+
+/// `GET /v1/training-sets`.
+pub async fn list(state: AppStateRef) -> Response {
+    let items: Vec<TrainingSetResource> = state
+        .registry
+        .training_sets()
+        .iter()
+        .map(|s| TrainingSetResource::from(s.as_ref()))
+        .collect();
+    json(StatusCode::OK, &serde_json::json!({ "items": items }))
+}
+
+fn find(state: &AppStateRef, id: &str) -> Result<Arc<StoredSet>, Problem> {
+    state
+        .registry
+        .training_set(id)
+        .ok_or_else(|| Problem::not_found("training set", id))
+}
+
+/// `GET /v1/training-sets/{id}`.
+pub async fn get(state: AppStateRef, Path(id): Path<String>) -> Result<Response, Problem> {
+    let set = find(&state, &id)?;
+    Ok(json(
+        StatusCode::OK,
+        &TrainingSetResource::from(set.as_ref()),
+    ))
+}
+
+/// `DELETE /v1/training-sets/{id}`. Models fitted from it are kept.
+pub async fn delete(state: AppStateRef, Path(id): Path<String>) -> Result<Response, Problem> {
+    let registry = state.registry.clone();
+    let id2 = id.clone();
+    if blocking(move || registry.delete_training_set(&id2)).await? {
+        tracing::info!(training_set = %id, "training set deleted");
+        Ok(StatusCode::NO_CONTENT.into_response())
+    } else {
+        Err(Problem::not_found("training set", &id))
+    }
+}

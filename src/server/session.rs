@@ -1,0 +1,217 @@
+//! One classified pose stream on a ready model: per-sample validation, the classifier update
+//! (paper section III), events, and after nomination the rollout of the nominated condition's
+//! GP over the phase-estimated horizon. `POST /v1/models/{id}/predict` replays a partial
+//! trajectory through one; streaming sessions keep one open.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+
+use super::registry::ReadyModel;
+use crate::classify::{Decision, DecisionParams, Event, Stream};
+use crate::dataset::{SampleDoc, SampleIssue, check_sample};
+use crate::geometry::Pose;
+use crate::predict::{PredictedPose, RolloutScratch, StdStride, rollout_into};
+
+/// Variances along a served rollout are computed every this many steps (each costs
+/// `O(n^2)` per output; the means in between cost `O(n)`).
+pub const PREDICTION_STD_STRIDE: usize = 25;
+
+/// A pose with its time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TimedPose {
+    pub t: f64,
+    pub position: [f64; 3],
+    pub orientation: [f64; 4],
+}
+
+/// The rollout of the nominated condition from the latest pose.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PredictionDoc {
+    pub condition: String,
+    /// Step (1-based sample count) and time of the pose the rollout starts from.
+    pub from_step: usize,
+    pub from_t: f64,
+    /// Steps and seconds predicted: `(1 - phase) x` the mean training length (SPEC 6).
+    pub horizon_steps: usize,
+    pub horizon_s: f64,
+    /// Rollout step (the condition's median training sample period), seconds.
+    pub dt: f64,
+    pub phase: f64,
+    pub poses: Vec<PredictedPose>,
+    /// The last predicted pose (the current pose when the horizon is 0).
+    pub final_pose: TimedPose,
+}
+
+/// The classifier's state after the latest sample.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StateDoc {
+    pub step: usize,
+    pub t: Option<f64>,
+    /// Probabilities of the active conditions (eq. 12), by label.
+    pub probabilities: BTreeMap<String, f64>,
+    pub eliminated: Vec<String>,
+    pub nominated: Option<String>,
+    /// Best answer now: the nominated condition, else the argmax of the integrated
+    /// probabilities (eq. 13).
+    pub answer: Option<String>,
+    /// Phase estimate of the answer's condition.
+    pub phase: Option<f64>,
+}
+
+/// A live or replayed stream on one model.
+#[derive(Debug)]
+pub struct Session {
+    model: Arc<ReadyModel>,
+    params: DecisionParams,
+    stream: Stream,
+    decisions: Vec<Decision>,
+    /// Rollout buffers, sized for one condition's GP.
+    scratch: Option<(usize, RolloutScratch)>,
+    last_pose: Option<Pose>,
+}
+
+impl Session {
+    /// A stream with decision parameters `params` (already validated).
+    pub fn new(model: Arc<ReadyModel>, params: DecisionParams) -> Self {
+        let stream = model.classifier.stream(params);
+        Self {
+            model,
+            params,
+            stream,
+            decisions: Vec::new(),
+            scratch: None,
+            last_pose: None,
+        }
+    }
+
+    pub fn params(&self) -> &DecisionParams {
+        &self.params
+    }
+
+    pub fn model(&self) -> &Arc<ReadyModel> {
+        &self.model
+    }
+
+    /// Samples accepted so far.
+    pub fn step(&self) -> usize {
+        self.stream.step()
+    }
+
+    pub fn last_t(&self) -> Option<f64> {
+        self.stream.last_t()
+    }
+
+    pub fn nominated(&self) -> Option<usize> {
+        self.stream.nominated()
+    }
+
+    /// Validates and classifies one sample. On success the sample's decisions are in
+    /// [`Session::events`]; a refused sample changes nothing.
+    pub fn push(&mut self, sample: &SampleDoc) -> Result<(), Vec<SampleIssue>> {
+        let pose = check_sample(sample, self.stream.last_t())?;
+        let packed = pose.packed();
+        self.model
+            .classifier
+            .update(&mut self.stream, &packed, sample.t, &mut self.decisions);
+        self.last_pose = Some(pose);
+        Ok(())
+    }
+
+    /// Whether the last sample nominated a condition.
+    pub fn just_nominated(&self) -> bool {
+        self.decisions
+            .iter()
+            .any(|d| matches!(d, Decision::Nominated { .. }))
+    }
+
+    /// The last sample's decisions as events.
+    pub fn events(&self) -> impl Iterator<Item = Event> + '_ {
+        self.decisions
+            .iter()
+            .map(|d| self.model.classifier.event(&self.stream, d))
+    }
+
+    /// Starts a new trajectory on the same model.
+    pub fn reset(&mut self) {
+        self.stream.reset();
+        self.decisions.clear();
+        self.last_pose = None;
+    }
+
+    pub fn state(&self) -> StateDoc {
+        let classifier = &self.model.classifier;
+        let labels = classifier.conditions().iter().map(|c| c.label.clone());
+        let active = self.stream.rules().active();
+        let mut probabilities = BTreeMap::new();
+        let mut eliminated = Vec::new();
+        for ((label, &p), &is_active) in labels.zip(self.stream.probabilities()).zip(active) {
+            if is_active {
+                probabilities.insert(label, p);
+            } else {
+                eliminated.push(label);
+            }
+        }
+        let label = |n: usize| classifier.conditions()[n].label.clone();
+        let seen = self.stream.step() > 0;
+        let answer = seen.then(|| self.stream.rules().answer());
+        StateDoc {
+            step: self.stream.step(),
+            t: self.stream.last_t(),
+            probabilities,
+            eliminated,
+            nominated: self.stream.nominated().map(label),
+            answer: answer.map(label),
+            phase: answer.map(|n| classifier.phase(&self.stream, n)),
+        }
+    }
+
+    /// Rolls the nominated condition's GP out from the latest pose; `None` before nomination.
+    pub fn prediction(&mut self) -> Option<PredictionDoc> {
+        let n = self.stream.nominated()?;
+        let pose = self.last_pose?;
+        let from_t = self.stream.last_t()?;
+        let classifier = &self.model.classifier;
+        let condition = &self.model.model.conditions[n];
+        let gp = &condition.gp;
+        let horizon = classifier.horizon(&self.stream, n);
+        if self.scratch.as_ref().is_none_or(|(c, _)| *c != n) {
+            self.scratch = Some((n, RolloutScratch::new(gp)));
+        }
+        let (_, scratch) = self.scratch.as_mut()?;
+        let mut poses = Vec::with_capacity(horizon);
+        rollout_into(
+            gp,
+            &pose,
+            from_t,
+            horizon,
+            StdStride(PREDICTION_STD_STRIDE),
+            scratch,
+            &mut poses,
+        );
+        let final_pose = poses.last().map_or(
+            TimedPose {
+                t: from_t,
+                position: pose.position_array(),
+                orientation: pose.orientation_array(),
+            },
+            |p| TimedPose {
+                t: p.t,
+                position: p.position,
+                orientation: p.orientation,
+            },
+        );
+        Some(PredictionDoc {
+            condition: condition.label.clone(),
+            from_step: self.stream.step(),
+            from_t,
+            horizon_steps: horizon,
+            horizon_s: horizon as f64 * gp.dt,
+            dt: gp.dt,
+            phase: classifier.phase(&self.stream, n),
+            poses,
+            final_pose,
+        })
+    }
+}
