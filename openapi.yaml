@@ -1,0 +1,1902 @@
+openapi: 3.1.0
+jsonSchemaDialect: https://json-schema.org/draft/2020-12/schema
+info:
+  title: handover
+  version: 0.1.0
+  summary: Gaussian-process models of human handover trajectories; early classification of pose streams.
+  description: |
+    The `handover` service learns one Gaussian-process model per *condition* (a handover
+    configuration such as `b-l`: bottom grasp, handed over to the left) from recorded 6D hand
+    trajectories, classifies a partial hand-pose trajectory as early as possible, and predicts
+    the rest of the trajectory and the final hand pose with uncertainty (Lang et al., *Object
+    Handover Prediction using Gaussian Processes clustered with Trajectory Classification*).
+
+    ## Workflow
+
+    1. Upload a training set: `POST /v1/training-sets` with the JSON form (`application/json`)
+       or the CSV form (`text/csv`). The answer (201) is the stored set with its id.
+    2. Start a fit: `POST /v1/models` with `{"training_set": "<id>"}` and optional `options`.
+       The answer is 202 at once, with the model resource in status `queued` and a `Location`.
+    3. Poll `GET /v1/models/{id}` until `status` is `ready` (or `failed`); `progress` goes
+       from 0 to 1 while `fitting`.
+    4. Use the ready model: `POST /v1/models/{id}/evaluate` (labelled test trajectories, SPEC 7
+       metrics), `POST /v1/models/{id}/predict` (a partial trajectory: classifier state, events,
+       and the predicted rest once a condition is nominated), `GET /v1/models/{id}/export` (the
+       model file) and `POST /v1/models/import` (a model file from elsewhere, ready at once under
+       a new id). Any of these on a model that is not `ready` answers 409.
+
+    ## Conventions
+
+    - Positions `[x, y, z]` are in metres (world frame); orientations are Hamilton unit
+      quaternions `[w, x, y, z]`, body-to-world; times `t` are in seconds.
+    - Input quaternions whose norm is within 1e-3 of 1 are normalised silently; any other
+      norm, a zero quaternion or a non-finite number is a validation error (422) naming the
+      sample by JSON pointer.
+    - Velocity outputs are ordered `[rot x, rot y, rot z, trans x, trans y, trans z]`, per second.
+    - JSON cannot carry NaN or infinity: a number that may be undefined is `null`.
+    - Every response carries an `X-Request-Id` header (taken from the request when it has one).
+
+    ## Errors
+
+    Every error (4xx, 5xx), including unknown routes (404), wrong methods (405), timeouts (408)
+    and oversized bodies (413), is an RFC 9457 problem document, media type
+    `application/problem+json`, see the `Problem` schema. `type` is
+    `urn:handover:problem:{kind}`; input errors list each offending field in `errors` by
+    RFC 6901 pointer into the request body (with the 1-based `line` for CSV bodies; query
+    parameters are named `?name`).
+
+    ## Limits
+
+    - Request body: at most `HANDOVER_MAX_BODY_BYTES` bytes (default 64 MiB, 67108864);
+      larger bodies answer 413.
+    - Fit queue: at most `HANDOVER_FIT_QUEUE` fits (default 8) wait for a worker; beyond that
+      `POST /v1/models` answers 429.
+    - Request time: at most `HANDOVER_REQUEST_TIMEOUT_S` seconds (default 120); slower
+      requests answer 408.
+    - `POST /v1/models/{id}/predict` takes 1 to 20000 samples per request.
+    - Training sets: at most 64 conditions, 1000 trajectories per condition, 20000 samples per
+      trajectory and 2000000 samples in all; a validation error lists at most 100 issues and
+      counts the rest in `omitted`.
+servers:
+  - url: http://127.0.0.1:8080
+    description: Default address of `handover serve`.
+tags:
+  - name: ops
+    description: Liveness, readiness, metrics and this contract.
+  - name: training-sets
+    description: Uploaded training sets.
+  - name: models
+    description: Fitted models, their fits, export and import.
+  - name: inference
+    description: Evaluation and prediction with a ready model.
+
+paths:
+  /healthz:
+    get:
+      tags: [ops]
+      operationId: healthz
+      summary: Liveness
+      description: The process answers.
+      responses:
+        '200':
+          description: The process is alive.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Health'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /readyz:
+    get:
+      tags: [ops]
+      operationId: readyz
+      summary: Readiness
+      description: >
+        The registry is loaded: counts of models by status and of training sets, and the files
+        of the models directory that were not loaded at start-up.
+      responses:
+        '200':
+          description: Ready.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Readiness'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /metrics:
+    get:
+      tags: [ops]
+      operationId: metrics
+      summary: Prometheus metrics
+      description: >
+        Prometheus text exposition format 0.0.4 (`text/plain; version=0.0.4; charset=utf-8`):
+        requests by method, route template and status, request time, fit queue and fit
+        outcomes, models by status, samples classified.
+      responses:
+        '200':
+          description: The metrics.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            text/plain:
+              schema:
+                type: string
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /openapi.yaml:
+    get:
+      tags: [ops]
+      operationId: openapi
+      summary: This contract
+      description: This OpenAPI document, as built into the server.
+      responses:
+        '200':
+          description: The OpenAPI document.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/yaml:
+              schema:
+                type: string
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/training-sets:
+    post:
+      tags: [training-sets]
+      operationId: createTrainingSet
+      summary: Upload a training set
+      description: >
+        Validates and stores a training set (SPEC 4), in the JSON form or the CSV form. Every
+        problem is reported at once (422), each with the JSON pointer of the offending field
+        (for CSV: into the equivalent JSON document, plus the line).
+      parameters:
+        - $ref: '#/components/parameters/Name'
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/TrainingSetDoc'
+          text/csv:
+            schema:
+              $ref: '#/components/schemas/TrainingSetCsv'
+      responses:
+        '201':
+          description: Stored.
+          headers:
+            Location:
+              $ref: '#/components/headers/Location'
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/TrainingSet'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '413':
+          $ref: '#/components/responses/PayloadTooLarge'
+        '415':
+          $ref: '#/components/responses/UnsupportedMediaType'
+        '422':
+          $ref: '#/components/responses/ValidationFailed'
+        '500':
+          $ref: '#/components/responses/InternalError'
+    get:
+      tags: [training-sets]
+      operationId: listTrainingSets
+      summary: List training sets
+      responses:
+        '200':
+          description: Every stored training set, by id.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/TrainingSetList'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/training-sets/{id}:
+    parameters:
+      - $ref: '#/components/parameters/TrainingSetId'
+    get:
+      tags: [training-sets]
+      operationId: getTrainingSet
+      summary: Get a training set
+      responses:
+        '200':
+          description: The training set's summary.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/TrainingSet'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+    delete:
+      tags: [training-sets]
+      operationId: deleteTrainingSet
+      summary: Delete a training set
+      description: Models fitted from it are kept.
+      responses:
+        '204':
+          description: Deleted.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/models:
+    post:
+      tags: [models]
+      operationId: createModel
+      summary: Start a fit
+      description: >
+        Queues the fit of a model from a stored training set and answers 202 at once with the
+        model resource (status `queued`). Poll the `Location` until `status` is `ready` or
+        `failed`. Options are checked before queueing (422); a full fit queue answers 429.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/CreateModel'
+      responses:
+        '202':
+          description: Fit queued.
+          headers:
+            Location:
+              $ref: '#/components/headers/Location'
+            Retry-After:
+              description: Seconds to wait before polling the model.
+              schema:
+                type: integer
+                minimum: 0
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ModelResource'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '413':
+          $ref: '#/components/responses/PayloadTooLarge'
+        '415':
+          $ref: '#/components/responses/UnsupportedMediaType'
+        '422':
+          $ref: '#/components/responses/ValidationFailed'
+        '429':
+          $ref: '#/components/responses/FitQueueFull'
+        '500':
+          $ref: '#/components/responses/InternalError'
+    get:
+      tags: [models]
+      operationId: listModels
+      summary: List models
+      responses:
+        '200':
+          description: Every model, in any status, by id.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ModelList'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/models/import:
+    post:
+      tags: [models]
+      operationId: importModel
+      summary: Import a model file
+      description: >
+        Stores a model file (as returned by `GET /v1/models/{id}/export`) under a new id,
+        ready at once. A file of another `format_version`, or one that is not internally
+        consistent, answers 422; a body that is not a model file answers 400.
+      parameters:
+        - $ref: '#/components/parameters/Name'
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/ModelFile'
+      responses:
+        '201':
+          description: Imported.
+          headers:
+            Location:
+              $ref: '#/components/headers/Location'
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ModelResource'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '413':
+          $ref: '#/components/responses/PayloadTooLarge'
+        '415':
+          $ref: '#/components/responses/UnsupportedMediaType'
+        '422':
+          $ref: '#/components/responses/ValidationFailed'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/models/{id}:
+    parameters:
+      - $ref: '#/components/parameters/ModelId'
+    get:
+      tags: [models]
+      operationId: getModel
+      summary: Get a model
+      description: The model resource in any status; poll it while a fit is `queued` or `fitting`.
+      responses:
+        '200':
+          description: The model.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ModelResource'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+    delete:
+      tags: [models]
+      operationId: deleteModel
+      summary: Delete a model
+      description: A running fit's result is discarded.
+      responses:
+        '204':
+          description: Deleted.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/models/{id}/export:
+    parameters:
+      - $ref: '#/components/parameters/ModelId'
+    get:
+      tags: [models]
+      operationId: exportModel
+      summary: Export a ready model
+      description: The model file as stored, for `POST /v1/models/import` elsewhere.
+      responses:
+        '200':
+          description: The model file.
+          headers:
+            Content-Disposition:
+              description: '`attachment; filename="{id}.model.json"`'
+              schema:
+                type: string
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ModelFile'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          $ref: '#/components/responses/ModelNotReady'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/models/{id}/evaluate:
+    parameters:
+      - $ref: '#/components/parameters/ModelId'
+    post:
+      tags: [inference]
+      operationId: evaluateModel
+      summary: Evaluate a ready model on labelled test trajectories
+      description: >
+        Streams every trajectory of a labelled test set (same JSON or CSV form as a training
+        set; its condition labels must be the model's) through the classifier, sample by
+        sample, and reports the SPEC 7 metrics: accuracy, nomination point, accuracy at observed
+        fractions, one-step velocity error and final-pose error after nomination. Query
+        parameters override the model's decision parameters for this evaluation.
+      parameters:
+        - $ref: '#/components/parameters/Warmup'
+        - $ref: '#/components/parameters/ThetaElim'
+        - $ref: '#/components/parameters/RhoElim'
+        - $ref: '#/components/parameters/ThetaNom'
+        - $ref: '#/components/parameters/RhoNom'
+        - $ref: '#/components/parameters/Window'
+        - $ref: '#/components/parameters/Sharpness'
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/TrainingSetDoc'
+          text/csv:
+            schema:
+              $ref: '#/components/schemas/TrainingSetCsv'
+      responses:
+        '200':
+          description: The evaluation report.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Report'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          $ref: '#/components/responses/ModelNotReady'
+        '413':
+          $ref: '#/components/responses/PayloadTooLarge'
+        '415':
+          $ref: '#/components/responses/UnsupportedMediaType'
+        '422':
+          $ref: '#/components/responses/ValidationFailed'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/models/{id}/predict:
+    parameters:
+      - $ref: '#/components/parameters/ModelId'
+    post:
+      tags: [inference]
+      operationId: predict
+      summary: Classify a partial trajectory and predict the rest
+      description: >
+        Replays the samples (oldest first) through a fresh classifier stream on the model and
+        answers its state after the last sample, every elimination and nomination, and, once a
+        condition is nominated, the rollout of its GP from the last sample over the
+        phase-estimated horizon. Invalid samples are all reported at once (422).
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/PredictRequest'
+      responses:
+        '200':
+          description: State, events and prediction.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/PredictResponse'
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '409':
+          $ref: '#/components/responses/ModelNotReady'
+        '413':
+          $ref: '#/components/responses/PayloadTooLarge'
+        '415':
+          $ref: '#/components/responses/UnsupportedMediaType'
+        '422':
+          $ref: '#/components/responses/ValidationFailed'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+components:
+  parameters:
+    TrainingSetId:
+      name: id
+      in: path
+      required: true
+      description: Id of a training set (`ts-` and 16 hex digits).
+      schema:
+        type: string
+      example: ts-2aef5a8cf65e2bbe
+    ModelId:
+      name: id
+      in: path
+      required: true
+      description: Id of a model (`m-` and 16 hex digits, or the stem of a model file placed in the models directory).
+      schema:
+        type: string
+      example: m-753c70551d9a47cc
+    Name:
+      name: name
+      in: query
+      required: false
+      description: >
+        Name to store under, replacing the name in the body (a CSV body has no place for one;
+        without either a training set is named `unnamed`). 1 to 200 characters, no control
+        characters (else 422). Any other query parameter is refused with 400.
+      schema:
+        type: string
+        minLength: 1
+        maxLength: 200
+    Warmup:
+      name: warmup
+      in: query
+      required: false
+      description: No decision rule fires before this many samples.
+      schema:
+        type: integer
+        minimum: 0
+    ThetaElim:
+      name: theta_elim
+      in: query
+      required: false
+      description: Absolute elimination threshold on a condition's probability.
+      schema:
+        type: number
+        minimum: 0
+        maximum: 1
+    RhoElim:
+      name: rho_elim
+      in: query
+      required: false
+      description: Window elimination ratio against the best window sum (finite, >= 0).
+      schema:
+        type: number
+        minimum: 0
+    ThetaNom:
+      name: theta_nom
+      in: query
+      required: false
+      description: Absolute nomination threshold on the largest probability.
+      schema:
+        type: number
+        minimum: 0
+        maximum: 1
+    RhoNom:
+      name: rho_nom
+      in: query
+      required: false
+      description: Window nomination ratio of the best to the second-best window sum (finite, >= 1).
+      schema:
+        type: number
+        minimum: 1
+    Window:
+      name: window
+      in: query
+      required: false
+      description: Window length in samples.
+      schema:
+        type: integer
+        minimum: 1
+        maximum: 10000
+    Sharpness:
+      name: sharpness
+      in: query
+      required: false
+      description: Exponent applied to the similarity before normalising (1 is the paper's eq. 12).
+      schema:
+        type: number
+        exclusiveMinimum: 0
+        maximum: 100
+
+  headers:
+    Location:
+      description: Path of the created resource.
+      schema:
+        type: string
+    X-Request-Id:
+      description: Id of the request (the request's own `X-Request-Id`, else a new UUID).
+      schema:
+        type: string
+
+  responses:
+    BadRequest:
+      description: >
+        The request could not be read: malformed JSON or JSON of the wrong shape
+        (`malformed-json`, with the pointer of the offending value), malformed CSV
+        (`malformed-csv`, with the line), an unknown or unparsable query parameter (`query`),
+        a body that is not a model file (`invalid-model`), or a body that could not be received
+        (`body`).
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    NotFound:
+      description: No resource with that id (`not-found`).
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    NoRoute:
+      description: No such route (`no-route`); answered for any path not in this document.
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    MethodNotAllowed:
+      description: The route does not accept that method (`method-not-allowed`); answered on every path for a method it does not list.
+      headers:
+        Allow:
+          description: The methods the route accepts.
+          schema:
+            type: string
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    RequestTimeout:
+      description: The request took longer than the server's request timeout (`timeout`; `HANDOVER_REQUEST_TIMEOUT_S`, default 120 s).
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    ModelNotReady:
+      description: The model exists but its status is not `ready` (`model-not-ready`).
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    PayloadTooLarge:
+      description: The body exceeds `HANDOVER_MAX_BODY_BYTES` (default 64 MiB) (`too-large`).
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    UnsupportedMediaType:
+      description: The `Content-Type` is missing or not one this operation accepts (`unsupported-media-type`).
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    ValidationFailed:
+      description: >
+        The request parsed but breaks a rule (`validation`): every offending field is listed in
+        `errors` by pointer (for CSV bodies also by line; query parameters as `?name`), and
+        issues beyond those listed are counted in `omitted`.
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    FitQueueFull:
+      description: '`HANDOVER_FIT_QUEUE` fits (default 8) are already waiting for a worker (`fit-queue-full`); try again when one has started.'
+      headers:
+        Retry-After:
+          description: Seconds to wait before trying again.
+          schema:
+            type: integer
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+    InternalError:
+      description: An internal error (`internal`), e.g. the models directory could not be written.
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
+
+  schemas:
+    # ---------------------------------------------------------------- errors
+    Problem:
+      type: object
+      description: |
+        An RFC 9457 problem document (`application/problem+json`). `type` is
+        `urn:handover:problem:{kind}`, one kind per kind of failure:
+
+        | kind | status | meaning |
+        |---|---|---|
+        | `validation` | 422 | the body or a query parameter parsed but breaks a rule; `errors` lists each field |
+        | `malformed-json` | 400 | not JSON, or JSON of the wrong shape (wrong type, unknown field, wrong array length) |
+        | `malformed-csv` | 400 | a CSV body that cannot be read |
+        | `invalid-model` | 400 | an import body that is not a model file |
+        | `query` | 400 | an unknown or unparsable query parameter |
+        | `body` | 400 | the request body could not be received |
+        | `unsupported-media-type` | 415 | missing or unaccepted `Content-Type` |
+        | `not-found` | 404 | no training set or model with that id |
+        | `no-route` | 404 | no such route |
+        | `method-not-allowed` | 405 | the route does not accept that method |
+        | `model-not-ready` | 409 | the model is not `ready` |
+        | `too-large` | 413 | the body exceeds the body limit |
+        | `timeout` | 408 | the request took longer than the request timeout |
+        | `fit-queue-full` | 429 | the fit queue is full |
+        | `internal` | 500 | an internal error |
+        | `http` | any | any other error status produced below the handlers |
+      required: [type, title, status, detail]
+      additionalProperties: false
+      properties:
+        type:
+          type: string
+          enum:
+            - urn:handover:problem:validation
+            - urn:handover:problem:malformed-json
+            - urn:handover:problem:malformed-csv
+            - urn:handover:problem:invalid-model
+            - urn:handover:problem:query
+            - urn:handover:problem:body
+            - urn:handover:problem:unsupported-media-type
+            - urn:handover:problem:not-found
+            - urn:handover:problem:no-route
+            - urn:handover:problem:method-not-allowed
+            - urn:handover:problem:model-not-ready
+            - urn:handover:problem:too-large
+            - urn:handover:problem:timeout
+            - urn:handover:problem:fit-queue-full
+            - urn:handover:problem:internal
+            - urn:handover:problem:http
+        title:
+          type: string
+          description: The status's reason phrase, e.g. `Unprocessable Entity`.
+        status:
+          type: integer
+          minimum: 400
+          maximum: 599
+        detail:
+          type: string
+          description: What went wrong, for a human.
+        errors:
+          type: array
+          description: Each offending field (omitted when there are none).
+          minItems: 1
+          items:
+            $ref: '#/components/schemas/FieldError'
+        omitted:
+          type: integer
+          minimum: 1
+          description: Issues found beyond those listed in `errors` (omitted when 0).
+    FieldError:
+      type: object
+      description: One offending field of a request.
+      required: [pointer, detail]
+      additionalProperties: false
+      properties:
+        pointer:
+          type: string
+          description: >
+            RFC 6901 pointer into the request body (for CSV: into the equivalent JSON
+            document; empty for the document itself); `?name` for the query parameter `name`.
+        detail:
+          type: string
+        line:
+          type: integer
+          minimum: 1
+          description: 1-based line of the body, for CSV bodies and JSON syntax errors.
+
+    # ---------------------------------------------------------------- ops
+    Health:
+      type: object
+      required: [status]
+      additionalProperties: false
+      properties:
+        status:
+          const: ok
+    Readiness:
+      type: object
+      required: [status, models, training_sets, skipped_files]
+      additionalProperties: false
+      properties:
+        status:
+          const: ready
+        models:
+          type: object
+          description: Number of models in each status.
+          required: [queued, fitting, ready, failed, interrupted]
+          additionalProperties: false
+          properties:
+            queued:
+              type: integer
+              minimum: 0
+            fitting:
+              type: integer
+              minimum: 0
+            ready:
+              type: integer
+              minimum: 0
+            failed:
+              type: integer
+              minimum: 0
+            interrupted:
+              type: integer
+              minimum: 0
+        training_sets:
+          type: integer
+          minimum: 0
+          description: Number of stored training sets.
+        skipped_files:
+          type: array
+          description: Files of the models directory found at start-up and not loaded, and why.
+          items:
+            $ref: '#/components/schemas/SkippedFile'
+    SkippedFile:
+      type: object
+      required: [file, error]
+      additionalProperties: false
+      properties:
+        file:
+          type: string
+          description: Path relative to the models directory.
+        error:
+          type: string
+
+    # ---------------------------------------------------------------- geometry
+    Position:
+      type: array
+      description: '`[x, y, z]`, metres, world frame.'
+      items:
+        type: number
+      minItems: 3
+      maxItems: 3
+    Quaternion:
+      type: array
+      description: '`[w, x, y, z]`, Hamilton unit quaternion, body-to-world.'
+      items:
+        type: number
+      minItems: 4
+      maxItems: 4
+    VelocityStd:
+      type: array
+      description: Per-second standard deviation of `[rot x, rot y, rot z, trans x, trans y, trans z]` velocity.
+      items:
+        type: number
+      minItems: 6
+      maxItems: 6
+    Sample:
+      type: object
+      description: One pose sample.
+      required: [t, position, orientation]
+      properties:
+        t:
+          type: number
+          description: Seconds; strictly increasing within a trajectory.
+        position:
+          $ref: '#/components/schemas/Position'
+        orientation:
+          $ref: '#/components/schemas/Quaternion'
+    TimedPose:
+      type: object
+      description: A pose with its time.
+      required: [t, position, orientation]
+      additionalProperties: false
+      properties:
+        t:
+          type: number
+          description: Seconds.
+        position:
+          $ref: '#/components/schemas/Position'
+        orientation:
+          $ref: '#/components/schemas/Quaternion'
+    PoseSpread:
+      type: object
+      description: >
+        Spread of final poses: mean distance to their centroid (metres) and mean rotation angle
+        to their mean orientation (degrees).
+      required: [position_m, rotation_deg]
+      additionalProperties: false
+      properties:
+        position_m:
+          type: number
+          minimum: 0
+        rotation_deg:
+          type: number
+          minimum: 0
+
+    # ---------------------------------------------------------------- training sets
+    TrainingSetDoc:
+      type: object
+      description: >
+        A training set in the JSON form (SPEC 4); also the body of an evaluation (labelled test
+        trajectories). Rules checked at upload (422): at least one condition, labels non-empty
+        and unique, at least 2 trajectories per condition, at least 3 samples per trajectory,
+        `t` strictly increasing, every number finite, quaternion norms within 1e-3 of 1,
+        trajectory ids (where given) non-empty and unique within the condition.
+      required: [conditions]
+      properties:
+        name:
+          type: string
+          description: Name of the set (default `unnamed`; the `name` query parameter overrides it).
+        source:
+          type: string
+        note:
+          type: string
+        conditions:
+          type: array
+          minItems: 1
+          maxItems: 64
+          items:
+            $ref: '#/components/schemas/ConditionDoc'
+    ConditionDoc:
+      type: object
+      required: [label, trajectories]
+      properties:
+        label:
+          type: string
+          minLength: 1
+          description: Condition label, e.g. `b-l`.
+        trajectories:
+          type: array
+          minItems: 2
+          maxItems: 1000
+          items:
+            $ref: '#/components/schemas/TrajectoryDoc'
+    TrajectoryDoc:
+      type: object
+      required: [samples]
+      properties:
+        id:
+          type: string
+          minLength: 1
+          description: Trajectory id, unique within the condition (default `{label}-{index}`).
+        samples:
+          type: array
+          minItems: 3
+          maxItems: 20000
+          items:
+            $ref: '#/components/schemas/Sample'
+    TrainingSetCsv:
+      type: string
+      description: |
+        The CSV form of a training set: a header row naming the columns
+        `condition,trajectory,t,x,y,z,qw,qx,qy,qz` (any order), then one row per sample. Rows
+        are grouped by condition, then by trajectory, in order of first appearance; samples keep
+        their row order. An empty `trajectory` cell means no id (`{label}-{index}` is given).
+        Cells are trimmed. `t` in seconds, `x,y,z` in metres, `qw,qx,qy,qz` the orientation.
+        The set's name comes from the `name` query parameter (default `unnamed`).
+      example: |
+        condition,trajectory,t,x,y,z,qw,qx,qy,qz
+        b-r,b-r-000,0,0.2058,-0.2442,0.9126,0.9783,0.1078,0.1765,-0.0085
+    TrainingSet:
+      type: object
+      description: A stored training set.
+      required: [id, name, created_at, conditions, trajectories, samples, links]
+      additionalProperties: false
+      properties:
+        id:
+          type: string
+        name:
+          type: string
+        created_at:
+          type: string
+          format: date-time
+        conditions:
+          type: array
+          items:
+            $ref: '#/components/schemas/ConditionSummary'
+        trajectories:
+          type: integer
+          minimum: 0
+          description: Trajectories over all conditions.
+        samples:
+          type: integer
+          minimum: 0
+          description: Samples over all trajectories.
+        links:
+          type: object
+          required: [self]
+          additionalProperties: false
+          properties:
+            self:
+              type: string
+    ConditionSummary:
+      type: object
+      required: [label, trajectories, samples, median_rate_hz]
+      additionalProperties: false
+      properties:
+        label:
+          type: string
+        trajectories:
+          type: integer
+          minimum: 0
+        samples:
+          type: integer
+          minimum: 0
+        median_rate_hz:
+          type: number
+          description: '`1 / median sample period`, Hz.'
+    TrainingSetList:
+      type: object
+      required: [items]
+      additionalProperties: false
+      properties:
+        items:
+          type: array
+          items:
+            $ref: '#/components/schemas/TrainingSet'
+
+    # ---------------------------------------------------------------- options
+    KernelKind:
+      type: string
+      description: >
+        Covariance function: `paper` (paper eq. 10, `exp(-d_mag^2 / (2 l^2))`), `product`
+        (`exp(-d_arc^2 / (2 l_r^2) - |dp|^2 / (2 l_p^2))`), `chordal`
+        (`exp(-(1 - <q, q'>^2) / l_r^2 - |dp|^2 / (2 l_p^2))`), or, as a fit option only,
+        `auto` (`paper` where its Gram matrices factor within the jitter rule, else
+        `product`, else `chordal`; a fitted condition records the kernel chosen).
+      enum: [paper, product, chordal, auto]
+    Subsample:
+      type: string
+      description: >
+        How the `max_points` subset of a condition's GP inputs is chosen: `stride` (evenly
+        spaced) or `farthest_point` (greedy farthest-point sampling by `d_mag`).
+      enum: [stride, farthest_point]
+    Similarity:
+      description: >
+        How closest-pose distances become condition probabilities, tagged by `kind`: `paper`
+        (inverse Mahalanobis distance, eq. 12), `nearest` (inverse distance to the closest
+        training pose), `softmax` (`exp(-min d / temperature)`), `dtw` (open-end DTW cost per
+        sample, `exp(-c / temperature)`), `kinematic` (nearest with the velocity over the last
+        `lag_s` seconds weighted by `weight_s`; the default, `weight_s` 1, `lag_s` 0.1).
+      oneOf:
+        - type: object
+          title: paper
+          required: [kind]
+          additionalProperties: false
+          properties:
+            kind:
+              const: paper
+        - type: object
+          title: nearest
+          required: [kind]
+          additionalProperties: false
+          properties:
+            kind:
+              const: nearest
+        - type: object
+          title: softmax
+          required: [kind, temperature]
+          additionalProperties: false
+          properties:
+            kind:
+              const: softmax
+            temperature:
+              type: number
+              exclusiveMinimum: 0
+        - type: object
+          title: dtw
+          required: [kind, temperature]
+          additionalProperties: false
+          properties:
+            kind:
+              const: dtw
+            temperature:
+              type: number
+              exclusiveMinimum: 0
+        - type: object
+          title: kinematic
+          required: [kind, weight_s, lag_s]
+          additionalProperties: false
+          properties:
+            kind:
+              const: kinematic
+            weight_s:
+              type: number
+              minimum: 0
+              description: Weight of the velocity difference, seconds.
+            lag_s:
+              type: number
+              exclusiveMinimum: 0
+              maximum: 10
+              description: Velocity lag, seconds.
+    FitOptions:
+      type: object
+      description: How a model's GPs were fitted (as emitted; every field present).
+      required: [kernel, max_points, subsample, hyper_points, dedup, resample_hz, starts, max_iter]
+      additionalProperties: false
+      properties:
+        kernel:
+          $ref: '#/components/schemas/KernelKind'
+        max_points:
+          type: [integer, 'null']
+          minimum: 0
+          description: Most inputs a condition's GPs condition on.
+        subsample:
+          $ref: '#/components/schemas/Subsample'
+        hyper_points:
+          type: [integer, 'null']
+          minimum: 0
+          description: Inputs the hyperparameters are optimised on (`null`, the model's inputs).
+        dedup:
+          type: boolean
+          description: Samples repeating the previous pose exactly were dropped before computing targets.
+        resample_hz:
+          type: [number, 'null']
+          description: Uniform rate trajectories were resampled to (`null`, as recorded).
+        starts:
+          type: integer
+          minimum: 0
+          description: Deterministic optimiser starts per output.
+        max_iter:
+          type: integer
+          minimum: 0
+          description: Iteration limit of each optimiser run.
+    FitOptionsInput:
+      type: object
+      description: How to fit a model's GPs. Every field has a default.
+      additionalProperties: false
+      properties:
+        kernel:
+          allOf:
+            - $ref: '#/components/schemas/KernelKind'
+          default: auto
+        max_points:
+          type: integer
+          minimum: 2
+          maximum: 5000
+          default: 800
+          description: Most inputs a condition's GPs condition on (must be set; `null` is refused with 422).
+        subsample:
+          allOf:
+            - $ref: '#/components/schemas/Subsample'
+          default: stride
+        hyper_points:
+          type: [integer, 'null']
+          minimum: 2
+          maximum: 5000
+          default: 300
+          description: Inputs the hyperparameters are optimised on, a stride subset of the model's inputs (`null`, the model's inputs).
+        dedup:
+          type: boolean
+          default: false
+          description: Drop samples that repeat the previous sample's pose exactly before computing targets.
+        resample_hz:
+          type: [number, 'null']
+          exclusiveMinimum: 0
+          maximum: 10000
+          default: null
+          description: Resample every trajectory to this uniform rate (Hz) before computing targets, after `dedup` (`null`, as recorded).
+        starts:
+          type: integer
+          minimum: 1
+          maximum: 16
+          default: 3
+        max_iter:
+          type: integer
+          minimum: 1
+          maximum: 10000
+          default: 100
+    DecisionParams:
+      type: object
+      description: Every parameter of the decision rules (paper section III-B, SPEC 6).
+      required: [warmup, theta_elim, rho_elim, theta_nom, rho_nom, window, sharpness]
+      additionalProperties: false
+      properties:
+        warmup:
+          type: integer
+          minimum: 0
+          description: No rule fires before this many samples.
+        theta_elim:
+          type: number
+          description: Absolute elimination threshold on `p_n`.
+        rho_elim:
+          type: number
+          description: Window elimination ratio against the best window sum.
+        theta_nom:
+          type: number
+          description: Absolute nomination threshold on `max p_n`.
+        rho_nom:
+          type: number
+          description: Window nomination ratio of best to second-best window sum.
+        window:
+          type: integer
+          minimum: 0
+          description: Window length in samples.
+        sharpness:
+          type: number
+          description: Exponent applied to the similarity before normalising.
+    DecisionOverrides:
+      type: object
+      description: >
+        A partial override of the decision parameters (a model's defaults, or those a fit
+        starts from). Out-of-range values answer 422.
+      additionalProperties: false
+      properties:
+        warmup:
+          type: integer
+          minimum: 0
+          description: No rule fires before this many samples (default 10).
+        theta_elim:
+          type: number
+          minimum: 0
+          maximum: 1
+          description: Absolute elimination threshold on `p_n` (default 0.02).
+        rho_elim:
+          type: number
+          minimum: 0
+          description: Window elimination ratio against the best window sum (default 0.3).
+        theta_nom:
+          type: number
+          minimum: 0
+          maximum: 1
+          description: Absolute nomination threshold on `max p_n` (default 0.9).
+        rho_nom:
+          type: number
+          minimum: 1
+          description: Window nomination ratio of best to second-best window sum (default 3).
+        window:
+          type: integer
+          minimum: 1
+          maximum: 10000
+          description: Window length in samples (default 20).
+        sharpness:
+          type: number
+          exclusiveMinimum: 0
+          maximum: 100
+          description: Exponent `s` applied to the similarity before normalising (default 1, the paper's eq. 12).
+    ModelOptions:
+      type: object
+      description: Everything that decides how a model is fitted and classifies (as emitted).
+      required: [fit, similarity, decision, calibrate]
+      additionalProperties: false
+      properties:
+        fit:
+          $ref: '#/components/schemas/FitOptions'
+        similarity:
+          $ref: '#/components/schemas/Similarity'
+        decision:
+          $ref: '#/components/schemas/DecisionParams'
+        calibrate:
+          type: boolean
+          description: Decision parameters are chosen by leave-one-trajectory-out on the training set.
+    ModelOptionsInput:
+      type: object
+      description: Options of a fit; every field has a default, so `{}` is valid.
+      additionalProperties: false
+      properties:
+        fit:
+          $ref: '#/components/schemas/FitOptionsInput'
+        similarity:
+          $ref: '#/components/schemas/Similarity'
+        decision:
+          allOf:
+            - $ref: '#/components/schemas/DecisionOverrides'
+          description: >
+            Decision parameters of the model's sessions (fields left out take their
+            defaults); with `calibrate`, the starting point that calibration compares against.
+        calibrate:
+          type: boolean
+          default: true
+          description: Choose the decision parameters by leave-one-trajectory-out on the training set.
+
+    # ---------------------------------------------------------------- models
+    CreateModel:
+      type: object
+      description: Body of `POST /v1/models`.
+      required: [training_set]
+      additionalProperties: false
+      properties:
+        training_set:
+          type: string
+          description: Id of a stored training set (an unknown id answers 422).
+        name:
+          type: [string, 'null']
+          minLength: 1
+          maxLength: 200
+          description: Name of the model (default, the training set's name).
+        options:
+          $ref: '#/components/schemas/ModelOptionsInput'
+    Status:
+      type: string
+      description: >
+        Where a model is in its life: `queued` (waiting for a fit worker), `fitting`, `ready`,
+        `failed` (see `error`), `interrupted` (the server stopped before the fit finished).
+      enum: [queued, fitting, ready, failed, interrupted]
+    ModelResource:
+      type: object
+      description: A model as the API shows it.
+      required:
+        - id
+        - name
+        - training_set
+        - status
+        - progress
+        - created_at
+        - updated_at
+        - error
+        - options
+        - decision
+        - calibration
+        - fit_seconds
+        - conditions
+        - links
+      additionalProperties: false
+      properties:
+        id:
+          type: string
+        name:
+          type: string
+        training_set:
+          type: [string, 'null']
+          description: Id of the training set it was fitted from; `null` for an imported model.
+        status:
+          $ref: '#/components/schemas/Status'
+        progress:
+          type: number
+          minimum: 0
+          maximum: 1
+          description: Fraction of the fit done.
+        created_at:
+          type: string
+          format: date-time
+        updated_at:
+          type: string
+          format: date-time
+        error:
+          type: [string, 'null']
+          description: Why the fit failed or was interrupted.
+        options:
+          allOf:
+            - $ref: '#/components/schemas/ModelOptions'
+          description: Options as requested (for an imported model, those of its file).
+        decision:
+          description: Decision parameters sessions start with (after calibration); `null` unless ready.
+          oneOf:
+            - $ref: '#/components/schemas/DecisionParams'
+            - type: 'null'
+        calibration:
+          description: What calibration chose; `null` unless ready and calibrated.
+          oneOf:
+            - $ref: '#/components/schemas/Calibration'
+            - type: 'null'
+        fit_seconds:
+          type: [number, 'null']
+          minimum: 0
+          description: Wall time of the fit and calibration; `null` unless ready.
+        conditions:
+          type: array
+          description: One entry per condition of a ready model; empty otherwise.
+          items:
+            $ref: '#/components/schemas/ModelCondition'
+        links:
+          $ref: '#/components/schemas/ModelLinks'
+    ModelLinks:
+      type: object
+      required: [self, export, evaluate, predict, stream]
+      additionalProperties: false
+      properties:
+        self:
+          type: string
+        export:
+          type: string
+        evaluate:
+          type: string
+        predict:
+          type: string
+        stream:
+          type: string
+          description: Emitted by the server, but no operation of this version serves this path (it answers 404 `no-route`).
+    ModelCondition:
+      type: object
+      description: One condition of a ready model.
+      required:
+        - label
+        - trajectories
+        - kernel
+        - kernel_reason
+        - points_used
+        - points_total
+        - hyper_points
+        - hyperparameters
+        - jitter
+        - log_marginal_likelihood
+        - dt
+        - final_pose_spread
+      additionalProperties: false
+      properties:
+        label:
+          type: string
+        trajectories:
+          type: integer
+          minimum: 0
+        kernel:
+          allOf:
+            - $ref: '#/components/schemas/KernelKind'
+          description: Covariance function used (`auto` is resolved; see `kernel_reason`).
+        kernel_reason:
+          type: string
+          description: Why this kernel (what `auto` chose and why).
+        points_used:
+          type: integer
+          minimum: 0
+          description: Inputs the GPs condition on.
+        points_total:
+          type: integer
+          minimum: 0
+          description: Training inputs available.
+        hyper_points:
+          type: integer
+          minimum: 0
+          description: Inputs the hyperparameters were optimised on.
+        hyperparameters:
+          type: array
+          description: Per output `[rot x, rot y, rot z, trans x, trans y, trans z]`.
+          items:
+            $ref: '#/components/schemas/Hyperparameters'
+          minItems: 6
+          maxItems: 6
+        jitter:
+          type: array
+          description: Diagonal jitter the Cholesky factorisation needed, per output.
+          items:
+            type: number
+            minimum: 0
+          minItems: 6
+          maxItems: 6
+        log_marginal_likelihood:
+          type: array
+          description: Log marginal likelihood at the fitted hyperparameters, per output.
+          items:
+            type: number
+          minItems: 6
+          maxItems: 6
+        dt:
+          type: number
+          description: Rollout step (the condition's median training sample period), seconds.
+        final_pose_spread:
+          $ref: '#/components/schemas/PoseSpread'
+    Hyperparameters:
+      type: object
+      description: >
+        Hyperparameters of one output's GP. For the `paper` kernel `length_rot == length_pos`
+        (one length scale in the mixed unit of `d_mag`).
+      required: [sigma_f, length_rot, length_pos, sigma_n]
+      additionalProperties: false
+      properties:
+        sigma_f:
+          type: number
+        length_rot:
+          type: number
+        length_pos:
+          type: number
+        sigma_n:
+          type: number
+    Calibration:
+      type: object
+      description: What calibration (leave one trajectory out) chose and how the choice scored.
+      required:
+        - params
+        - loo_accuracy
+        - loo_mean_nomination_fraction
+        - default_loo_accuracy
+        - default_loo_mean_nomination_fraction
+        - trajectories
+        - candidates
+      additionalProperties: false
+      properties:
+        params:
+          $ref: '#/components/schemas/DecisionParams'
+        loo_accuracy:
+          type: number
+        loo_mean_nomination_fraction:
+          type: number
+        default_loo_accuracy:
+          type: number
+          description: Leave-one-out accuracy with the built-in defaults, for comparison.
+        default_loo_mean_nomination_fraction:
+          type: number
+        trajectories:
+          type: integer
+          minimum: 0
+          description: Held-out trajectories.
+        candidates:
+          type: integer
+          minimum: 0
+          description: Candidate parameter sets tried.
+    ModelList:
+      type: object
+      required: [items]
+      additionalProperties: false
+      properties:
+        items:
+          type: array
+          items:
+            $ref: '#/components/schemas/ModelResource'
+    ModelFile:
+      type: object
+      description: >
+        A fitted model file (versioned), exactly as stored in the models directory: name,
+        options (with the calibrated decision parameters), fit time, calibration, and per
+        condition the GP (inputs, targets, factors, hyperparameters), the classifier kernel
+        and the training poses. Its internals are not part of this contract; a file of another
+        `format_version` is refused on import.
+      required: [format_version, conditions]
+      additionalProperties: true
+      properties:
+        format_version:
+          type: integer
+          minimum: 0
+          description: Version of the model file format (this build reads and writes 1).
+        name:
+          type: string
+        training_set:
+          type: string
+          description: Name of the training set it was fitted from.
+        options:
+          type: object
+        fit_seconds:
+          type: number
+        calibration:
+          type: [object, 'null']
+        conditions:
+          type: array
+          items:
+            type: object
+            additionalProperties: true
+
+    # ---------------------------------------------------------------- evaluation
+    Report:
+      type: object
+      description: >
+        The evaluation of a model on labelled test trajectories (SPEC 7). Metrics of the rollout
+        after nomination are `null` when nothing was nominated.
+      required:
+        - n_test
+        - accuracy
+        - mean_nomination_fraction
+        - accuracy_at
+        - nominated_fraction
+        - nomination_precision
+        - velocity_rmse_dmag
+        - final_position_error_m
+        - final_rotation_error_deg
+        - stand_still_position_error_m
+        - final_position_error_at
+        - final_pose_spread
+        - fit_seconds
+        - classify_us_per_sample
+        - per_condition
+        - settings
+      additionalProperties: false
+      properties:
+        n_test:
+          type: integer
+          minimum: 0
+          description: Test trajectories.
+        accuracy:
+          type: number
+          minimum: 0
+          maximum: 1
+        mean_nomination_fraction:
+          type: number
+          minimum: 0
+          maximum: 1
+          description: Mean nomination point as a fraction of the trajectory length (1 when never nominated).
+        accuracy_at:
+          type: object
+          description: Accuracy after observing the first `ceil(f T)` samples, by fraction `f`.
+          required: ['0.2', '0.4', '0.6', '0.8', '1.0']
+          additionalProperties: false
+          properties:
+            '0.2':
+              type: number
+            '0.4':
+              type: number
+            '0.6':
+              type: number
+            '0.8':
+              type: number
+            '1.0':
+              type: number
+        nominated_fraction:
+          type: number
+          minimum: 0
+          maximum: 1
+          description: Fraction of trajectories nominated at all.
+        nomination_precision:
+          type: number
+          minimum: 0
+          maximum: 1
+          description: Among nominated trajectories, the fraction nominated correctly (0 when none).
+        velocity_rmse_dmag:
+          type: [number, 'null']
+          description: One-step velocity RMSE in `d_mag` after nomination.
+        final_position_error_m:
+          type: [number, 'null']
+          description: Final position error of the rollout from the nomination, metres.
+        final_rotation_error_deg:
+          type: [number, 'null']
+          description: Final rotation error of the rollout from the nomination, degrees.
+        stand_still_position_error_m:
+          type: [number, 'null']
+          description: Position error of "the hand stays at its pose at nomination", metres.
+        final_position_error_at:
+          type: object
+          description: >
+            Final position error of the rollout refreshed after `ceil(f T)` samples (trajectories
+            nominated by then), by fraction `f`; `null` where none was.
+          required: ['0.2', '0.4', '0.6', '0.8', '1.0']
+          additionalProperties: false
+          properties:
+            '0.2':
+              type: [number, 'null']
+            '0.4':
+              type: [number, 'null']
+            '0.6':
+              type: [number, 'null']
+            '0.8':
+              type: [number, 'null']
+            '1.0':
+              type: [number, 'null']
+        final_pose_spread:
+          allOf:
+            - $ref: '#/components/schemas/PoseSpread'
+          description: Mean training final-pose spread of the test trajectories' true conditions.
+        fit_seconds:
+          type: number
+          minimum: 0
+          description: Fitting wall time of the model (0 for a model read from disk).
+        classify_us_per_sample:
+          $ref: '#/components/schemas/Timing'
+        per_condition:
+          type: array
+          items:
+            $ref: '#/components/schemas/ConditionMetrics'
+        settings:
+          $ref: '#/components/schemas/Settings'
+    Timing:
+      type: object
+      description: Per-sample classification time, microseconds.
+      required: [median, p99]
+      additionalProperties: false
+      properties:
+        median:
+          type: number
+          minimum: 0
+        p99:
+          type: number
+          minimum: 0
+    ConditionMetrics:
+      type: object
+      required: [label, n, accuracy, mean_nomination_fraction]
+      additionalProperties: false
+      properties:
+        label:
+          type: string
+        n:
+          type: integer
+          minimum: 0
+          description: Test trajectories of this condition.
+        accuracy:
+          type: number
+          minimum: 0
+          maximum: 1
+        mean_nomination_fraction:
+          type: number
+          minimum: 0
+          maximum: 1
+    Settings:
+      type: object
+      description: Settings the evaluation ran with.
+      required: [kernel, similarity, thresholds, calibrated, max_points]
+      additionalProperties: false
+      properties:
+        kernel:
+          type: array
+          description: Kernel of each condition's GP.
+          items:
+            $ref: '#/components/schemas/KernelKind'
+        similarity:
+          $ref: '#/components/schemas/Similarity'
+        thresholds:
+          allOf:
+            - $ref: '#/components/schemas/DecisionParams'
+          description: Decision parameters used (the model's, with the query overrides).
+        calibrated:
+          type: boolean
+          description: Whether the model's thresholds were chosen by calibration.
+        max_points:
+          type: [integer, 'null']
+          minimum: 0
+        folds:
+          type: integer
+          minimum: 0
+          description: Cross-validation only (never set by this endpoint).
+        seed:
+          type: integer
+          minimum: 0
+          description: Cross-validation only (never set by this endpoint).
+        fold_thresholds:
+          type: array
+          description: Cross-validation only (never set by this endpoint).
+          items:
+            $ref: '#/components/schemas/DecisionParams'
+
+    # ---------------------------------------------------------------- prediction
+    PredictRequest:
+      type: object
+      description: Body of `POST /v1/models/{id}/predict`.
+      required: [samples]
+      additionalProperties: false
+      properties:
+        samples:
+          type: array
+          description: The trajectory so far, oldest first (1 to 20000 samples, else 422).
+          minItems: 1
+          maxItems: 20000
+          items:
+            $ref: '#/components/schemas/Sample'
+        decision:
+          $ref: '#/components/schemas/DecisionOverrides'
+    PredictResponse:
+      type: object
+      required: [state, events, prediction]
+      additionalProperties: false
+      properties:
+        state:
+          $ref: '#/components/schemas/ClassifierState'
+        events:
+          type: array
+          description: Every elimination and nomination, in order.
+          items:
+            $ref: '#/components/schemas/Event'
+        prediction:
+          description: The rollout from the last sample once a condition is nominated; `null` before.
+          oneOf:
+            - $ref: '#/components/schemas/Prediction'
+            - type: 'null'
+    ClassifierState:
+      type: object
+      description: The classifier's state after the latest sample.
+      required: [step, t, probabilities, eliminated, nominated, answer, phase]
+      additionalProperties: false
+      properties:
+        step:
+          type: integer
+          minimum: 0
+          description: Samples seen.
+        t:
+          type: [number, 'null']
+          description: Time of the latest sample, seconds.
+        probabilities:
+          type: object
+          description: Probabilities of the active conditions (eq. 12), by label.
+          additionalProperties:
+            type: number
+        eliminated:
+          type: array
+          description: Labels of the eliminated conditions.
+          items:
+            type: string
+        nominated:
+          type: [string, 'null']
+          description: Label of the nominated condition.
+        answer:
+          type: [string, 'null']
+          description: Best answer now; the nominated condition, else the argmax of the integrated probabilities (eq. 13).
+        phase:
+          type: [number, 'null']
+          description: Phase estimate (0 to 1) of the answer's condition.
+    Event:
+      type: object
+      description: A decision of the classifier.
+      required: [type, condition, rule, step, t, phase]
+      additionalProperties: false
+      properties:
+        type:
+          type: string
+          enum: [eliminated, nominated]
+        condition:
+          type: string
+          description: Label of the condition.
+        rule:
+          type: string
+          description: Which rule fired.
+          enum: [absolute_elimination, window_elimination, absolute_nomination, window_nomination, last_remaining]
+        step:
+          type: integer
+          minimum: 0
+          description: 1-based sample count at the event.
+        t:
+          type: number
+          description: Time of that sample, seconds.
+        phase:
+          type: number
+          description: Phase estimate of the condition at the event.
+    Prediction:
+      type: object
+      description: The rollout of the nominated condition's GP from the latest pose.
+      required: [condition, from_step, from_t, horizon_steps, horizon_s, dt, phase, poses, final_pose]
+      additionalProperties: false
+      properties:
+        condition:
+          type: string
+          description: Label of the nominated condition.
+        from_step:
+          type: integer
+          minimum: 0
+          description: Step (1-based sample count) of the pose the rollout starts from.
+        from_t:
+          type: number
+          description: Time of that pose, seconds.
+        horizon_steps:
+          type: integer
+          minimum: 0
+          description: Steps predicted, `(1 - phase)` times the mean training length.
+        horizon_s:
+          type: number
+          minimum: 0
+          description: Seconds predicted.
+        dt:
+          type: number
+          description: Rollout step (the condition's median training sample period), seconds.
+        phase:
+          type: number
+          description: Phase estimate at the latest sample.
+        poses:
+          type: array
+          description: One predicted pose per step.
+          items:
+            $ref: '#/components/schemas/PredictedPose'
+        final_pose:
+          allOf:
+            - $ref: '#/components/schemas/TimedPose'
+          description: The last predicted pose (the current pose when the horizon is 0).
+    PredictedPose:
+      type: object
+      required: [t, position, orientation, velocity_std]
+      additionalProperties: false
+      properties:
+        t:
+          type: number
+          description: Seconds, on the stream's clock.
+        position:
+          $ref: '#/components/schemas/Position'
+        orientation:
+          $ref: '#/components/schemas/Quaternion'
+        velocity_std:
+          $ref: '#/components/schemas/VelocityStd'

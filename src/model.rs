@@ -94,11 +94,11 @@ impl ModelOptions {
             ("/fit/hyper_points", fit.hyper_points),
         ] {
             if let Some(n) = value
-                && !(1..=MAX_MODEL_POINTS).contains(&n)
+                && !(2..=MAX_MODEL_POINTS).contains(&n)
             {
                 return bad(
                     pointer,
-                    format!("{n} is not in 1..={MAX_MODEL_POINTS} (null: every input)"),
+                    format!("{n} is not in 2..={MAX_MODEL_POINTS} (null: every input)"),
                 );
             }
         }

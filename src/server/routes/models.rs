@@ -178,14 +178,19 @@ pub async fn create(
             let id = id.clone();
             blocking(move || registry.delete_model(&id)).await?;
             drop(job);
-            return Err(Problem::new(
+            let mut response = Problem::new(
                 StatusCode::TOO_MANY_REQUESTS,
                 "fit-queue-full",
                 format!(
                     "{} fits are already waiting (HANDOVER_FIT_QUEUE); try again when one has started",
                     state.fits.capacity()
                 ),
-            ));
+            )
+            .into_response();
+            response
+                .headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from_static("10"));
+            return Ok(response);
         }
     }
     tracing::info!(model = %id, "fit queued");

@@ -65,6 +65,9 @@ pub async fn evaluate(
     Ok(json(StatusCode::OK, &report))
 }
 
+/// Most sample errors listed in one response; the rest are counted in `omitted`.
+pub const MAX_LISTED_ERRORS: usize = 100;
+
 /// Most samples in one predict request.
 pub const MAX_PREDICT_SAMPLES: usize = 20_000;
 
@@ -132,7 +135,9 @@ pub async fn predict(
         }
         if !errors.is_empty() {
             let total = errors.len();
-            return Err(Problem::new(
+            let omitted = total.saturating_sub(MAX_LISTED_ERRORS);
+            errors.truncate(MAX_LISTED_ERRORS);
+            let mut problem = Problem::new(
                 StatusCode::UNPROCESSABLE_ENTITY,
                 "validation",
                 format!(
@@ -140,7 +145,9 @@ pub async fn predict(
                     if total == 1 { "" } else { "s" }
                 ),
             )
-            .with_errors(errors));
+            .with_errors(errors);
+            problem.omitted = omitted;
+            return Err(problem);
         }
         let prediction = session.prediction();
         Ok(PredictResponse {

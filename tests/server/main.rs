@@ -1,0 +1,9 @@
+//! The HTTP service end to end: real servers on port 0, a real HTTP client, real files in a
+//! temporary models directory. Every response is checked against `openapi.yaml`
+//! ([`support::Spec::check`]).
+
+mod contract;
+mod errors;
+mod registry;
+mod support;
+mod walkthrough;
