@@ -75,6 +75,7 @@ impl Args {
         // A second initialisation (tests running the CLI in-process) keeps the first.
         let _ = tracing_subscriber::fmt()
             .with_env_filter(filter)
+            .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
             .with_writer(std::io::stderr)
             .try_init();
         let runtime = tokio::runtime::Builder::new_multi_thread()

@@ -144,7 +144,12 @@ pub fn router(state: Arc<AppState>) -> Router {
 
 /// Counts every request by method, route template and status.
 async fn track(State(state): AppStateRef, request: Request, next: Next) -> Response {
-    let method = request.method().as_str().to_owned();
+    // Only standard methods become label values, so that clients cannot grow the series.
+    let method = match *request.method() {
+        Method::GET | Method::POST | Method::DELETE | Method::PUT | Method::PATCH | Method::HEAD
+        | Method::OPTIONS => request.method().as_str().to_owned(),
+        _ => "other".to_owned(),
+    };
     let route = request
         .extensions()
         .get::<MatchedPath>()
