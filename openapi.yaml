@@ -546,6 +546,95 @@ paths:
         '500':
           $ref: '#/components/responses/InternalError'
 
+  /v1/models/{id}/stream:
+    parameters:
+      - $ref: '#/components/parameters/ModelId'
+    get:
+      tags: [inference]
+      operationId: streamModel
+      summary: Stream poses over a WebSocket and receive probabilities, events and predictions
+      description: |
+        A WebSocket (RFC 6455) session on a ready model: the client sends hand poses as they
+        arrive (typically 100-240 Hz), the server answers each with the classifier's state,
+        then any eliminations and nominations, and after nomination the rollout of the
+        nominated condition's GP. Query parameters override the model's decision parameters
+        for this session. An unknown or unready model is refused before the upgrade (404,
+        409); so is a session beyond `HANDOVER_MAX_SESSIONS` (503). Every frame is JSON text.
+
+        **Client to server**
+        - one sample: `{"t": 0.004, "position": [0.18, -0.22, 0.92], "orientation": [1, 0, 0, 0]}`
+          (seconds, metres, unit quaternion `[w, x, y, z]`; `"type": "sample"` is optional);
+          `t` must increase within a trajectory;
+        - a batch: `{"samples": [sample, ...]}` (at most 1000);
+        - `{"type": "reset"}`: start a new trajectory on the same model;
+        - `{"type": "settings", "decision": {"theta_nom": 0.8}}`: decision-rule overrides,
+          before the first sample of a trajectory (after opening or a reset).
+
+        **Server to client**, each with a `type`:
+        - `session`, once on open: `{"type": "session", "model": "demo", "conditions": ["b-r", ...],
+          "decision": {...}, "max_batch": 1000, "max_message_bytes": 1048576,
+          "idle_timeout_s": 30, "prediction_refresh_steps": 24}`;
+        - `probabilities`, exactly one per accepted sample:
+          `{"type": "probabilities", "step": 12, "t": 0.05, "probabilities": {"b-r": 0.61, "t-r": 0.39}, "eliminated": ["b-u"]}`
+          (probabilities of the active conditions, eq. 12; `step` counts accepted samples from 1);
+        - `eliminated` / `nominated`, after the `probabilities` of the sample that caused them:
+          `{"type": "nominated", "condition": "b-r", "rule": "window_nomination", "step": 131, "t": 0.546, "phase": 0.31}`;
+        - `prediction`, at nomination and then every `prediction_refresh_steps` samples (computed
+          off the session loop, so it may arrive a few samples later; its `from_step` says which
+          sample it starts from): the `Prediction` schema plus `"type": "prediction"`;
+        - `reset` / `settings`: acknowledgements with the decision parameters in force;
+        - `error`: `{"type": "error", "code": "invalid-sample", "message": "...", "step": 13, "field": "orientation"}`.
+          Codes: `malformed-json`, `invalid-message`, `unknown-type`, `batch-too-large`,
+          `invalid-sample` (with `step`, the step the sample would have had, and `field`),
+          `invalid-settings`, `settings-too-late`. The session goes on; a refused sample changes nothing.
+
+        **Close codes**: 1000 normal; 1001 server shutting down; 1003 a binary frame; 1009 a
+        message over 1 MiB; 1011 internal error; 4408 no message for the idle timeout
+        (`HANDOVER_SESSION_IDLE_TIMEOUT_S`, default 30 s); 4429 more messages per second than
+        `HANDOVER_MAX_MESSAGES_PER_S` (default 1000).
+
+        **Backpressure**: the session reads the next message only after its replies to the
+        previous one are written; a client that does not read its replies stops being read
+        (bounded buffers, nothing dropped).
+      parameters:
+        - $ref: '#/components/parameters/Warmup'
+        - $ref: '#/components/parameters/ThetaElim'
+        - $ref: '#/components/parameters/RhoElim'
+        - $ref: '#/components/parameters/ThetaNom'
+        - $ref: '#/components/parameters/RhoNom'
+        - $ref: '#/components/parameters/Window'
+        - $ref: '#/components/parameters/Sharpness'
+      responses:
+        '101':
+          description: Switching to the WebSocket protocol; the session begins with a `session` message.
+        '400':
+          $ref: '#/components/responses/BadRequest'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '409':
+          $ref: '#/components/responses/ModelNotReady'
+        '422':
+          $ref: '#/components/responses/ValidationFailed'
+        '426':
+          description: Not a WebSocket upgrade request (`websocket-required`).
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          description: The server holds its limit of concurrent sessions (`too-many-sessions`); retry later.
+          headers:
+            Retry-After:
+              description: Seconds to wait before trying again.
+              schema:
+                type: integer
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+
 components:
   parameters:
     TrainingSetId:
@@ -757,6 +846,8 @@ components:
         | `too-large` | 413 | the body exceeds the body limit |
         | `timeout` | 408 | the request took longer than the request timeout |
         | `fit-queue-full` | 429 | the fit queue is full |
+        | `websocket-required` | 426 | a plain request to the WebSocket route |
+        | `too-many-sessions` | 503 | the server holds its limit of streaming sessions |
         | `internal` | 500 | an internal error |
         | `http` | any | any other error status produced below the handlers |
       required: [type, title, status, detail]
@@ -773,6 +864,8 @@ components:
             - urn:handover:problem:body
             - urn:handover:problem:unsupported-media-type
             - urn:handover:problem:not-found
+            - urn:handover:problem:websocket-required
+            - urn:handover:problem:too-many-sessions
             - urn:handover:problem:no-route
             - urn:handover:problem:method-not-allowed
             - urn:handover:problem:model-not-ready
@@ -1419,7 +1512,7 @@ components:
           type: string
         stream:
           type: string
-          description: Emitted by the server, but no operation of this version serves this path (it answers 404 `no-route`).
+          description: The WebSocket session route (`GET`, upgrade).
     ModelCondition:
       type: object
       description: One condition of a ready model.

@@ -4,6 +4,7 @@
 //! - [`registry`]: training sets and models in memory, backed by the models directory.
 //! - [`fits`]: the bounded fit queue and worker threads (off the async runtime).
 //! - [`session`]: one classified stream on a model (predict requests, streaming sessions).
+//! - [`stream`]: WebSocket sessions: protocol, session loop, upgrade handler.
 //! - [`routes`]: the route table and handlers, one file per resource.
 //! - [`problem`]: RFC 9457 error bodies.
 //! - [`metrics`]: Prometheus counters.
@@ -17,6 +18,7 @@ pub mod problem;
 pub mod registry;
 pub mod routes;
 pub mod session;
+pub mod stream;
 
 use std::future::Future;
 use std::io;
@@ -53,6 +55,14 @@ pub struct Config {
     pub compute_slots: usize,
     /// Origins allowed by CORS; empty: no CORS headers (`HANDOVER_CORS_ORIGINS`).
     pub cors_origins: Vec<String>,
+    /// Streaming sessions open at once; more get 503 (`HANDOVER_MAX_SESSIONS`).
+    pub max_sessions: usize,
+    /// A session without a message for this long is closed (`HANDOVER_SESSION_IDLE_TIMEOUT_S`).
+    pub session_idle_timeout: Duration,
+    /// Samples between prediction refreshes of a session (`HANDOVER_PREDICTION_REFRESH_STEPS`).
+    pub prediction_refresh_steps: usize,
+    /// Messages per second one session may send, 0 for no limit (`HANDOVER_MAX_MESSAGES_PER_S`).
+    pub max_messages_per_s: u32,
     /// Size limits of uploaded training sets.
     pub limits: Limits,
 }
@@ -65,6 +75,10 @@ impl Config {
     pub const DEFAULT_MAX_BODY_BYTES: usize = 64 * 1024 * 1024;
     pub const DEFAULT_REQUEST_TIMEOUT_S: f64 = 120.0;
     pub const DEFAULT_COMPUTE_SLOTS: usize = 2;
+    pub const DEFAULT_MAX_SESSIONS: usize = 1024;
+    pub const DEFAULT_SESSION_IDLE_TIMEOUT_S: f64 = 30.0;
+    pub const DEFAULT_PREDICTION_REFRESH_STEPS: usize = 24;
+    pub const DEFAULT_MAX_MESSAGES_PER_S: u32 = 1000;
 }
 
 impl Default for Config {
@@ -78,6 +92,10 @@ impl Default for Config {
             request_timeout: Duration::from_secs_f64(Self::DEFAULT_REQUEST_TIMEOUT_S),
             compute_slots: Self::DEFAULT_COMPUTE_SLOTS,
             cors_origins: Vec::new(),
+            max_sessions: Self::DEFAULT_MAX_SESSIONS,
+            session_idle_timeout: Duration::from_secs_f64(Self::DEFAULT_SESSION_IDLE_TIMEOUT_S),
+            prediction_refresh_steps: Self::DEFAULT_PREDICTION_REFRESH_STEPS,
+            max_messages_per_s: Self::DEFAULT_MAX_MESSAGES_PER_S,
             limits: Limits::default(),
         }
     }
@@ -91,6 +109,10 @@ pub struct AppState {
     pub fits: FitPool,
     pub metrics: Arc<Metrics>,
     pub compute: Semaphore,
+    /// Permits for streaming sessions.
+    pub sessions: Arc<Semaphore>,
+    /// Turns true at shutdown; open sessions close with 1001.
+    pub shutdown: tokio::sync::watch::Sender<bool>,
 }
 
 /// A server bound to its address, registry loaded, not yet serving.
@@ -121,6 +143,8 @@ impl Server {
         );
         let listener = TcpListener::bind(config.addr).await?;
         let compute = Semaphore::new(config.compute_slots.max(1));
+        let sessions = Arc::new(Semaphore::new(config.max_sessions));
+        let (shutdown, _) = tokio::sync::watch::channel(false);
         Ok(Self {
             state: Arc::new(AppState {
                 config,
@@ -128,6 +152,8 @@ impl Server {
                 fits,
                 metrics,
                 compute,
+                sessions,
+                shutdown,
             }),
             listener,
         })
@@ -145,6 +171,12 @@ impl Server {
     /// queued and running fits `interrupted`.
     pub async fn run(self, shutdown: impl Future<Output = ()> + Send + 'static) -> io::Result<()> {
         let app = routes::router(self.state.clone());
+        let state = self.state.clone();
+        // Upgraded connections are not waited for by axum: tell the sessions.
+        let shutdown = async move {
+            shutdown.await;
+            state.shutdown.send_replace(true);
+        };
         axum::serve(
             self.listener,
             app.into_make_service_with_connect_info::<SocketAddr>(),

@@ -67,8 +67,6 @@ pub struct Session {
     params: DecisionParams,
     stream: Stream,
     decisions: Vec<Decision>,
-    /// Rollout buffers, sized for one condition's GP.
-    scratch: Option<(usize, RolloutScratch)>,
     last_pose: Option<Pose>,
 }
 
@@ -81,7 +79,6 @@ impl Session {
             params,
             stream,
             decisions: Vec::new(),
-            scratch: None,
             last_pose: None,
         }
     }
@@ -117,6 +114,11 @@ impl Session {
             .update(&mut self.stream, &packed, sample.t, &mut self.decisions);
         self.last_pose = Some(pose);
         Ok(())
+    }
+
+    /// The last sample's probabilities and which conditions are active.
+    pub fn probabilities(&self) -> (&[f64], &[bool]) {
+        (self.stream.probabilities(), self.stream.rules().active())
     }
 
     /// Whether the last sample nominated a condition.
@@ -168,33 +170,59 @@ impl Session {
     }
 
     /// Rolls the nominated condition's GP out from the latest pose; `None` before nomination.
-    pub fn prediction(&mut self) -> Option<PredictionDoc> {
-        let n = self.stream.nominated()?;
-        let pose = self.last_pose?;
-        let from_t = self.stream.last_t()?;
-        let classifier = &self.model.classifier;
-        let condition = &self.model.model.conditions[n];
+    pub fn prediction(&self) -> Option<PredictionDoc> {
+        self.prediction_job().map(PredictionJob::run)
+    }
+
+    /// What a rollout from the latest pose needs, owned, so that it can run elsewhere (a
+    /// streaming session runs it on the blocking pool and goes on classifying).
+    pub fn prediction_job(&self) -> Option<PredictionJob> {
+        let condition = self.stream.nominated()?;
+        Some(PredictionJob {
+            model: self.model.clone(),
+            condition,
+            pose: self.last_pose?,
+            from_t: self.stream.last_t()?,
+            from_step: self.stream.step(),
+            horizon: self.model.classifier.horizon(&self.stream, condition),
+            phase: self.model.classifier.phase(&self.stream, condition),
+        })
+    }
+}
+
+/// A rollout to compute: condition, start pose and time, horizon.
+#[derive(Debug, Clone)]
+pub struct PredictionJob {
+    pub model: Arc<ReadyModel>,
+    pub condition: usize,
+    pub pose: Pose,
+    pub from_t: f64,
+    pub from_step: usize,
+    pub horizon: usize,
+    pub phase: f64,
+}
+
+impl PredictionJob {
+    /// The rollout (SPEC 4 step, SPEC 6 horizon); costs a few milliseconds at paper scale.
+    pub fn run(self) -> PredictionDoc {
+        let condition = &self.model.model.conditions[self.condition];
         let gp = &condition.gp;
-        let horizon = classifier.horizon(&self.stream, n);
-        if self.scratch.as_ref().is_none_or(|(c, _)| *c != n) {
-            self.scratch = Some((n, RolloutScratch::new(gp)));
-        }
-        let (_, scratch) = self.scratch.as_mut()?;
-        let mut poses = Vec::with_capacity(horizon);
+        let mut scratch = RolloutScratch::new(gp);
+        let mut poses = Vec::with_capacity(self.horizon);
         rollout_into(
             gp,
-            &pose,
-            from_t,
-            horizon,
+            &self.pose,
+            self.from_t,
+            self.horizon,
             StdStride(PREDICTION_STD_STRIDE),
-            scratch,
+            &mut scratch,
             &mut poses,
         );
         let final_pose = poses.last().map_or(
             TimedPose {
-                t: from_t,
-                position: pose.position_array(),
-                orientation: pose.orientation_array(),
+                t: self.from_t,
+                position: self.pose.position_array(),
+                orientation: self.pose.orientation_array(),
             },
             |p| TimedPose {
                 t: p.t,
@@ -202,16 +230,16 @@ impl Session {
                 orientation: p.orientation,
             },
         );
-        Some(PredictionDoc {
+        PredictionDoc {
             condition: condition.label.clone(),
-            from_step: self.stream.step(),
-            from_t,
-            horizon_steps: horizon,
-            horizon_s: horizon as f64 * gp.dt,
+            from_step: self.from_step,
+            from_t: self.from_t,
+            horizon_steps: self.horizon,
+            horizon_s: self.horizon as f64 * gp.dt,
             dt: gp.dt,
-            phase: classifier.phase(&self.stream, n),
+            phase: self.phase,
             poses,
             final_pose,
-        })
+        }
     }
 }

@@ -5,5 +5,6 @@
 mod contract;
 mod errors;
 mod registry;
+mod stream;
 mod support;
 mod walkthrough;

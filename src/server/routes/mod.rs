@@ -55,6 +55,7 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("GET", "/v1/models/{id}/export"),
     ("POST", "/v1/models/{id}/evaluate"),
     ("POST", "/v1/models/{id}/predict"),
+    ("GET", "/v1/models/{id}/stream"),
 ];
 
 fn handler(method: &str, path: &str) -> MethodRouter<Arc<AppState>> {
@@ -76,6 +77,7 @@ fn handler(method: &str, path: &str) -> MethodRouter<Arc<AppState>> {
         ("GET", "/v1/models/{id}/export") => get(models::export),
         ("POST", "/v1/models/{id}/evaluate") => post(predict::evaluate),
         ("POST", "/v1/models/{id}/predict") => post(predict::predict),
+        ("GET", "/v1/models/{id}/stream") => get(crate::server::stream::handler),
         _ => on(MethodFilter::GET, ops::unrouted),
     }
 }
@@ -146,7 +148,12 @@ pub fn router(state: Arc<AppState>) -> Router {
 async fn track(State(state): AppStateRef, request: Request, next: Next) -> Response {
     // Only standard methods become label values, so that clients cannot grow the series.
     let method = match *request.method() {
-        Method::GET | Method::POST | Method::DELETE | Method::PUT | Method::PATCH | Method::HEAD
+        Method::GET
+        | Method::POST
+        | Method::DELETE
+        | Method::PUT
+        | Method::PATCH
+        | Method::HEAD
         | Method::OPTIONS => request.method().as_str().to_owned(),
         _ => "other".to_owned(),
     };

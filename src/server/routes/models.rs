@@ -214,7 +214,7 @@ pub async fn list(state: AppStateRef) -> Response {
     json(StatusCode::OK, &serde_json::json!({ "items": items }))
 }
 
-pub(super) fn find(state: &AppStateRef, id: &str) -> Result<Arc<ModelEntry>, Problem> {
+pub fn find(state: &AppStateRef, id: &str) -> Result<Arc<ModelEntry>, Problem> {
     state
         .registry
         .model(id)
@@ -222,7 +222,7 @@ pub(super) fn find(state: &AppStateRef, id: &str) -> Result<Arc<ModelEntry>, Pro
 }
 
 /// The ready model `id`, or 404 / 409.
-pub(super) fn find_ready(state: &AppStateRef, id: &str) -> Result<Arc<ReadyModel>, Problem> {
+pub fn find_ready(state: &AppStateRef, id: &str) -> Result<Arc<ReadyModel>, Problem> {
     let entry = find(state, id)?;
     entry.ready().ok_or_else(|| {
         Problem::new(

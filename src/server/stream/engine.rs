@@ -1,0 +1,346 @@
+//! The session loop, generic over the transport: a `Stream` of [`Inbound`] frames and a `Sink`
+//! of [`Outbound`] frames, so that it runs the same on a WebSocket and in unit tests.
+//!
+//! One loop per session. Each sample is classified in the loop (tens of microseconds at paper
+//! scale, bounded by the model's size); rollouts (milliseconds) run on the blocking pool, one
+//! at a time per session, and their result is sent when ready while samples keep flowing.
+//!
+//! Backpressure: the loop awaits every send before reading the next message, so a client that
+//! does not read its replies stops being read; nothing queues in the server beyond the
+//! transport's bounded write buffer and one rollout.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use futures_util::{Sink, SinkExt, Stream, StreamExt};
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+use tokio::time::{Instant, timeout_at};
+
+use super::protocol::{
+    Ack, ClientMessage, ErrorFrame, FrameError, Hello, MAX_BATCH, MAX_MESSAGE_BYTES, Probabilities,
+    close, parse,
+};
+use crate::classify::DecisionParams;
+use crate::dataset::SampleDoc;
+use crate::server::metrics::Metrics;
+use crate::server::registry::ReadyModel;
+use crate::server::session::Session;
+
+/// A frame from the client.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Inbound {
+    Text(String),
+    Binary,
+    Close,
+}
+
+/// A frame to the client.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Outbound {
+    Text(String),
+    Close { code: u16, reason: String },
+}
+
+/// Per-session settings.
+#[derive(Debug, Clone)]
+pub struct SessionOptions {
+    /// Id the client opened the session on (for the `session` message).
+    pub model_id: String,
+    /// Decision parameters after the query-string overrides.
+    pub params: DecisionParams,
+    /// Close the session after this long without a message.
+    pub idle_timeout: Duration,
+    /// A new rollout is started this many samples after the previous one started (when it
+    /// has finished); the first right at nomination.
+    pub refresh_steps: usize,
+    /// Most messages per second (0: unlimited), averaged over one second windows.
+    pub max_messages_per_s: u32,
+}
+
+struct Loop<'a, O> {
+    out: &'a mut O,
+    session: Session,
+    labels: Vec<String>,
+    options: &'a SessionOptions,
+    metrics: &'a Metrics,
+    /// Rollout in flight: the reset generation it belongs to and its JSON.
+    pending: Option<(u64, JoinHandle<Option<String>>)>,
+    generation: u64,
+    /// Step at which the last rollout started.
+    last_rollout: Option<usize>,
+}
+
+/// Why the loop ended from inside.
+struct Closed;
+
+impl<O> Loop<'_, O>
+where
+    O: Sink<Outbound> + Unpin,
+{
+    async fn send_text(&mut self, text: String) -> Result<(), Closed> {
+        self.out
+            .send(Outbound::Text(text))
+            .await
+            .map_err(|_| Closed)
+    }
+
+    async fn send<T: serde::Serialize>(&mut self, value: &T) -> Result<(), Closed> {
+        match serde_json::to_string(value) {
+            Ok(text) => self.send_text(text).await,
+            Err(_) => Err(Closed),
+        }
+    }
+
+    async fn error(
+        &mut self,
+        code: &str,
+        message: &str,
+        step: Option<usize>,
+        field: Option<&str>,
+    ) -> Result<(), Closed> {
+        self.send(&ErrorFrame {
+            kind: "error",
+            code,
+            message,
+            step,
+            field,
+        })
+        .await
+    }
+
+    async fn close(&mut self, code: u16, reason: &str) {
+        let _ = self
+            .out
+            .send(Outbound::Close {
+                code,
+                reason: reason.to_string(),
+            })
+            .await;
+    }
+
+    async fn sample(&mut self, sample: &SampleDoc) -> Result<(), Closed> {
+        let step = self.session.step() + 1;
+        if let Err(issues) = self.session.push(sample) {
+            for issue in issues {
+                self.error(
+                    "invalid-sample",
+                    &issue.message,
+                    Some(step),
+                    Some(&issue.field),
+                )
+                .await?;
+            }
+            return Ok(());
+        }
+        self.metrics.samples_total.fetch_add(1, Ordering::Relaxed);
+        let text = {
+            let (probabilities, active) = self.session.probabilities();
+            serde_json::to_string(&Probabilities {
+                step,
+                t: sample.t,
+                labels: &self.labels,
+                probabilities,
+                active,
+            })
+        };
+        self.send_text(text.map_err(|_| Closed)?).await?;
+        let events: Vec<_> = self.session.events().collect();
+        for event in &events {
+            self.send(event).await?;
+        }
+        self.maybe_predict();
+        Ok(())
+    }
+
+    /// Starts a rollout at nomination and then every `refresh_steps`, one at a time.
+    fn maybe_predict(&mut self) {
+        if self.pending.is_some() || self.session.nominated().is_none() {
+            return;
+        }
+        let step = self.session.step();
+        let due = self
+            .last_rollout
+            .is_none_or(|last| step >= last + self.options.refresh_steps.max(1));
+        if !due {
+            return;
+        }
+        let Some(job) = self.session.prediction_job() else {
+            return;
+        };
+        self.last_rollout = Some(step);
+        let handle = tokio::task::spawn_blocking(move || {
+            let mut doc = serde_json::to_value(job.run()).ok()?;
+            doc.as_object_mut()?
+                .insert("type".into(), serde_json::Value::from("prediction"));
+            serde_json::to_string(&doc).ok()
+        });
+        self.pending = Some((self.generation, handle));
+    }
+
+    async fn message(&mut self, text: &str) -> Result<(), Closed> {
+        match parse(text) {
+            Ok(ClientMessage::Sample(s)) => self.sample(&s).await,
+            Ok(ClientMessage::Batch(samples)) => {
+                for s in &samples {
+                    self.sample(s).await?;
+                }
+                Ok(())
+            }
+            Ok(ClientMessage::Reset) => {
+                self.session.reset();
+                self.generation += 1;
+                self.last_rollout = None;
+                if let Some((_, h)) = self.pending.take() {
+                    h.abort();
+                }
+                let params = *self.session.params();
+                self.send(&Ack {
+                    kind: "reset",
+                    decision: &params,
+                })
+                .await
+            }
+            Ok(ClientMessage::Settings(overrides)) => {
+                if self.session.step() > 0 {
+                    return self
+                        .error(
+                            "settings-too-late",
+                            "settings apply before the first sample of a trajectory; send {\"type\": \"reset\"} first",
+                            None,
+                            None,
+                        )
+                        .await;
+                }
+                match self.session.params().with(&overrides) {
+                    Ok(params) => {
+                        self.session = Session::new(self.session.model().clone(), params);
+                        self.send(&Ack {
+                            kind: "settings",
+                            decision: &params,
+                        })
+                        .await
+                    }
+                    Err(e) => {
+                        let message = e.to_string();
+                        let field = format!("decision/{}", e.field);
+                        self.error("invalid-settings", &message, None, Some(&field))
+                            .await
+                    }
+                }
+            }
+            Err(FrameError { code, message }) => self.error(code, &message, None, None).await,
+        }
+    }
+}
+
+/// Runs one session until the client closes, a protocol violation, the idle timeout, or
+/// server shutdown (`shutdown` turning true).
+pub async fn run<I, O>(
+    mut incoming: I,
+    mut outgoing: O,
+    model: Arc<ReadyModel>,
+    options: SessionOptions,
+    metrics: &Metrics,
+    mut shutdown: watch::Receiver<bool>,
+) where
+    I: Stream<Item = Inbound> + Unpin,
+    O: Sink<Outbound> + Unpin,
+{
+    let labels: Vec<String> = model.model.labels();
+    let session = Session::new(model, options.params);
+    let mut lp = Loop {
+        out: &mut outgoing,
+        session,
+        labels,
+        options: &options,
+        metrics,
+        pending: None,
+        generation: 0,
+        last_rollout: None,
+    };
+    let hello = Hello {
+        kind: "session",
+        model: &options.model_id,
+        conditions: &lp.labels.clone(),
+        decision: &options.params,
+        max_batch: MAX_BATCH,
+        max_message_bytes: MAX_MESSAGE_BYTES,
+        idle_timeout_s: options.idle_timeout.as_secs_f64(),
+        prediction_refresh_steps: options.refresh_steps,
+    };
+    if lp.send(&hello).await.is_err() {
+        return;
+    }
+    let mut window_start = Instant::now();
+    let mut window_count = 0u32;
+    let mut deadline = Instant::now() + options.idle_timeout;
+    loop {
+        let pending = async {
+            match lp.pending.as_mut() {
+                Some((_, h)) => h.await.ok().flatten(),
+                None => std::future::pending().await,
+            }
+        };
+        tokio::select! {
+            biased;
+            changed = shutdown.changed() => {
+                let stop = changed.is_err() || *shutdown.borrow_and_update();
+                if stop {
+                    lp.close(close::GOING_AWAY, "server shutting down").await;
+                    break;
+                }
+            }
+            prediction = pending => {
+                let generation = lp.pending.take().map(|(g, _)| g);
+                if let Some(text) = prediction
+                    && generation == Some(lp.generation)
+                    && lp.send_text(text).await.is_err()
+                {
+                    break;
+                }
+                lp.maybe_predict();
+            }
+            frame = timeout_at(deadline, incoming.next()) => {
+                let frame = match frame {
+                    Err(_) => {
+                        let reason = format!("no message for {} s", options.idle_timeout.as_secs_f64());
+                        lp.close(close::IDLE, &reason).await;
+                        break;
+                    }
+                    Ok(None | Some(Inbound::Close)) => break,
+                    Ok(Some(frame)) => frame,
+                };
+                deadline = Instant::now() + options.idle_timeout;
+                if options.max_messages_per_s > 0 {
+                    if window_start.elapsed() >= Duration::from_secs(1) {
+                        window_start = Instant::now();
+                        window_count = 0;
+                    }
+                    window_count += 1;
+                    if window_count > options.max_messages_per_s {
+                        let reason = format!("more than {} messages per second", options.max_messages_per_s);
+                        lp.close(close::RATE_LIMITED, &reason).await;
+                        break;
+                    }
+                }
+                match frame {
+                    Inbound::Text(text) => {
+                        if lp.message(&text).await.is_err() {
+                            break;
+                        }
+                    }
+                    Inbound::Binary => {
+                        lp.close(close::UNSUPPORTED_DATA, "binary frames are not part of the protocol; send JSON text").await;
+                        break;
+                    }
+                    Inbound::Close => break,
+                }
+            }
+        }
+    }
+    if let Some((_, h)) = lp.pending.take() {
+        h.abort();
+    }
+}

@@ -1,0 +1,119 @@
+//! Streaming sessions, `GET /v1/models/{id}/stream` (WebSocket): the wire [`protocol`], the
+//! transport-independent session loop ([`engine`]), and the axum adapter ([`handler`]).
+
+pub mod engine;
+pub mod protocol;
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+use axum::extract::rejection::QueryRejection;
+use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{Path, Query};
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use futures_util::{SinkExt, StreamExt};
+
+use super::AppState;
+use super::problem::Problem;
+use super::routes::AppStateRef;
+use super::routes::models::find_ready;
+use crate::classify::DecisionOverrides;
+use engine::{Inbound, Outbound, SessionOptions};
+
+/// `GET /v1/models/{id}/stream`: 404 / 409 before the upgrade for an unknown or unready
+/// model, 503 when the server holds its limit of sessions; query parameters override the
+/// model's decision parameters.
+pub async fn handler(
+    state: AppStateRef,
+    Path(id): Path<String>,
+    query: Result<Query<DecisionOverrides>, QueryRejection>,
+    upgrade: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+) -> Result<Response, Problem> {
+    let Query(overrides) =
+        query.map_err(|e| Problem::new(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
+    let ready = find_ready(&state, &id)?;
+    let params = ready.model.options.decision.with(&overrides).map_err(|e| {
+        Problem::invalid_field(format!("?{}", e.field), format!("{} {}", e.value, e.reason))
+    })?;
+    let upgrade = upgrade.map_err(|e| {
+        Problem::new(
+            StatusCode::UPGRADE_REQUIRED,
+            "websocket-required",
+            format!("this route is a WebSocket: {}", e.body_text()),
+        )
+    })?;
+    let Ok(permit) = state.sessions.clone().try_acquire_owned() else {
+        let mut response = Problem::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "too-many-sessions",
+            format!(
+                "the server holds its limit of {} sessions (HANDOVER_MAX_SESSIONS)",
+                state.config.max_sessions
+            ),
+        )
+        .into_response();
+        response
+            .headers_mut()
+            .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
+        return Ok(response);
+    };
+    let options = SessionOptions {
+        model_id: id,
+        params,
+        idle_timeout: state.config.session_idle_timeout,
+        refresh_steps: state.config.prediction_refresh_steps,
+        max_messages_per_s: state.config.max_messages_per_s,
+    };
+    let state: Arc<AppState> = state.0.clone();
+    Ok(upgrade
+        .max_message_size(protocol::MAX_MESSAGE_BYTES)
+        .max_frame_size(protocol::MAX_MESSAGE_BYTES)
+        .max_write_buffer_size(4 * protocol::MAX_MESSAGE_BYTES)
+        .on_upgrade(move |socket| async move {
+            let _permit = permit;
+            serve_socket(socket, ready, options, state).await;
+        }))
+}
+
+async fn serve_socket(
+    socket: WebSocket,
+    model: Arc<super::registry::ReadyModel>,
+    options: SessionOptions,
+    state: Arc<AppState>,
+) {
+    let metrics = &state.metrics;
+    metrics.sessions_active.fetch_add(1, Ordering::Relaxed);
+    metrics.sessions_total.fetch_add(1, Ordering::Relaxed);
+    tracing::info!(model = %options.model_id, "session opened");
+    let (sink, stream) = socket.split();
+    let incoming = stream.filter_map(|m| async move {
+        match m {
+            Ok(Message::Text(t)) => Some(Inbound::Text(t.as_str().to_owned())),
+            Ok(Message::Binary(_)) => Some(Inbound::Binary),
+            Ok(Message::Close(_)) | Err(_) => Some(Inbound::Close),
+            Ok(Message::Ping(_) | Message::Pong(_)) => None,
+        }
+    });
+    let outgoing = sink.with(|o: Outbound| async move {
+        Ok::<_, axum::Error>(match o {
+            Outbound::Text(t) => Message::Text(t.into()),
+            Outbound::Close { code, reason } => Message::Close(Some(CloseFrame {
+                code,
+                reason: reason.into(),
+            })),
+        })
+    });
+    let model_id = options.model_id.clone();
+    engine::run(
+        Box::pin(incoming),
+        Box::pin(outgoing),
+        model,
+        options,
+        metrics,
+        state.shutdown.subscribe(),
+    )
+    .await;
+    metrics.sessions_active.fetch_sub(1, Ordering::Relaxed);
+    tracing::info!(model = %model_id, "session closed");
+}

@@ -1,0 +1,324 @@
+//! WebSocket sessions with a real client (tokio-tungstenite) against a real server, on the
+//! demo model of `models/`.
+
+use std::time::Duration;
+
+use futures_util::{SinkExt, StreamExt};
+use handover::dataset::SampleDoc;
+use handover::dataset::synth::{SynthOptions, generate};
+use handover::server::Config;
+use serde_json::{Value, json};
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
+
+use crate::support::{TestServer, test_config};
+
+type Socket =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// A models directory holding a copy of the demo model.
+fn demo_dir() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().expect("temp dir");
+    std::fs::copy(
+        concat!(env!("CARGO_MANIFEST_DIR"), "/models/demo.model.json"),
+        dir.path().join("demo.model.json"),
+    )
+    .expect("copy demo");
+    dir
+}
+
+/// A fresh trajectory of the demo's generator (240 Hz) for `condition` (index).
+fn trajectory(condition: usize) -> (String, Vec<SampleDoc>) {
+    let set = generate(&SynthOptions {
+        seed: 4242,
+        conditions: 10,
+        trajectories: 1,
+        rate_hz: 240.0,
+    });
+    let c = &set.conditions[condition];
+    (c.label.clone(), c.trajectories[0].samples.clone())
+}
+
+async fn connect(server: &TestServer, query: &str) -> Socket {
+    let url = format!(
+        "{}/v1/models/demo/stream{query}",
+        server.base.replace("http://", "ws://")
+    );
+    let (socket, _) = tokio_tungstenite::connect_async(url)
+        .await
+        .expect("connect");
+    socket
+}
+
+async fn next_json(socket: &mut Socket) -> Value {
+    loop {
+        let message = tokio::time::timeout(Duration::from_secs(10), socket.next())
+            .await
+            .expect("a message within 10 s")
+            .expect("open")
+            .expect("message");
+        match message {
+            Message::Text(t) => return serde_json::from_str(t.as_str()).expect("JSON"),
+            Message::Ping(_) | Message::Pong(_) => continue,
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+}
+
+async fn send(socket: &mut Socket, value: &Value) {
+    socket
+        .send(Message::Text(value.to_string().into()))
+        .await
+        .expect("send");
+}
+
+/// Reads until a message of `kind` arrives; returns it and what came before.
+async fn until(socket: &mut Socket, kind: &str) -> (Value, Vec<Value>) {
+    let mut before = Vec::new();
+    loop {
+        let m = next_json(socket).await;
+        if m["type"] == kind {
+            return (m, before);
+        }
+        before.push(m);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_trajectory_streams_to_a_nomination_and_predictions() {
+    let dir = demo_dir();
+    let server = TestServer::start(dir.path()).await;
+    let mut socket = connect(&server, "").await;
+    let hello = next_json(&mut socket).await;
+    assert_eq!(hello["type"], "session");
+    assert_eq!(hello["model"], "demo");
+    assert_eq!(hello["conditions"].as_array().map(Vec::len), Some(10));
+
+    // b-u (index 1): this test is about the protocol; accuracy on the hard pairs (b-r / t-r
+    // are 4 cm and 35 degrees apart at the end) is measured in tests/end_to_end.rs.
+    let (label, samples) = trajectory(1);
+    // Half one by one, the rest in batches of 40.
+    let half = samples.len() / 2;
+    for s in &samples[..half] {
+        send(&mut socket, &serde_json::to_value(s).expect("sample")).await;
+    }
+    for chunk in samples[half..].chunks(40) {
+        send(&mut socket, &json!({ "samples": chunk })).await;
+    }
+    let mut probabilities = Vec::new();
+    let mut nominated = Vec::new();
+    let mut predictions = Vec::new();
+    while probabilities.len() < samples.len() {
+        let m = next_json(&mut socket).await;
+        match m["type"].as_str().expect("type") {
+            "probabilities" => probabilities.push(m),
+            "nominated" => nominated.push(m),
+            "eliminated" => {}
+            "prediction" => predictions.push(m),
+            other => panic!("unexpected {other}: {m}"),
+        }
+    }
+    // Exactly one probabilities message per sample, in order.
+    for (k, p) in probabilities.iter().enumerate() {
+        assert_eq!(p["step"], k + 1);
+        assert_eq!(p["t"], json!(samples[k].t));
+    }
+    assert_eq!(
+        nominated.len(),
+        1,
+        "{nominated:?} last: {}",
+        probabilities[probabilities.len() - 1]
+    );
+    assert_eq!(nominated[0]["condition"], label.as_str());
+    let step = nominated[0]["step"].as_u64().expect("step") as usize;
+    assert!(step < samples.len(), "nominated before the end");
+    // Predictions: at nomination and refreshed; the rest may still be on the way.
+    while predictions.len() < 2 {
+        let (p, _) = until(&mut socket, "prediction").await;
+        predictions.push(p);
+    }
+    assert_eq!(predictions[0]["from_step"], step);
+    for p in &predictions {
+        assert_eq!(p["condition"], label.as_str());
+        let poses = p["poses"].as_array().expect("poses");
+        assert_eq!(
+            poses.len(),
+            p["horizon_steps"].as_u64().expect("horizon") as usize
+        );
+        assert_eq!(
+            p["final_pose"]["position"].as_array().map(Vec::len),
+            Some(3)
+        );
+    }
+    assert!(predictions[1]["from_step"].as_u64() > predictions[0]["from_step"].as_u64());
+
+    // Reset starts over on the same model.
+    send(&mut socket, &json!({ "type": "reset" })).await;
+    let (ack, _) = until(&mut socket, "reset").await;
+    assert!(ack["decision"]["theta_nom"].is_number());
+    send(
+        &mut socket,
+        &serde_json::to_value(&samples[0]).expect("sample"),
+    )
+    .await;
+    let (first, _) = until(&mut socket, "probabilities").await;
+    assert_eq!(first["step"], 1);
+    socket.close(None).await.expect("close");
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_messages_get_error_frames_and_the_session_goes_on() {
+    let dir = demo_dir();
+    let server = TestServer::start(dir.path()).await;
+    let mut socket = connect(&server, "?theta_nom=0.95").await;
+    let hello = next_json(&mut socket).await;
+    assert_eq!(
+        hello["decision"]["theta_nom"], 0.95,
+        "query overrides apply"
+    );
+    let (_, samples) = trajectory(0);
+    send(
+        &mut socket,
+        &serde_json::to_value(&samples[0]).expect("sample"),
+    )
+    .await;
+    assert_eq!(next_json(&mut socket).await["step"], 1);
+
+    let mut backwards = serde_json::to_value(&samples[1]).expect("sample");
+    backwards["t"] = json!(samples[0].t - 0.1);
+    let mut not_unit = serde_json::to_value(&samples[1]).expect("sample");
+    not_unit["orientation"] = json!([0.5, 0.0, 0.0, 0.0]);
+    let cases: Vec<(String, &str, Option<&str>)> = vec![
+        (
+            "{\"t\": 0.1, \"position\": [".into(),
+            "malformed-json",
+            None,
+        ),
+        (
+            r#"{"t": NaN, "position": [0, 0, 1], "orientation": [1, 0, 0, 0]}"#.into(),
+            "malformed-json",
+            None,
+        ),
+        (not_unit.to_string(), "invalid-sample", Some("orientation")),
+        (backwards.to_string(), "invalid-sample", Some("t")),
+        (r#"{"type": "teleport"}"#.into(), "unknown-type", None),
+        (
+            r#"{"type": "settings", "decision": {"theta_nom": 0.5}}"#.into(),
+            "settings-too-late",
+            None,
+        ),
+    ];
+    for (text, code, field) in &cases {
+        socket
+            .send(Message::Text(text.clone().into()))
+            .await
+            .expect("send");
+        let e = next_json(&mut socket).await;
+        assert_eq!(e["type"], "error", "{text}: {e}");
+        assert_eq!(e["code"], *code, "{text}: {e}");
+        assert!(!e["message"].as_str().unwrap_or("").is_empty());
+        if let Some(field) = field {
+            assert_eq!(e["field"], *field, "{e}");
+            assert_eq!(e["step"], 2, "the step the sample would have had");
+        }
+    }
+    // The session goes on where it was.
+    send(
+        &mut socket,
+        &serde_json::to_value(&samples[1]).expect("sample"),
+    )
+    .await;
+    let p = next_json(&mut socket).await;
+    assert_eq!(
+        (p["type"].as_str(), p["step"].as_u64()),
+        (Some("probabilities"), Some(2))
+    );
+
+    // A binary frame is a protocol violation: closed with 1003.
+    socket
+        .send(Message::Binary(vec![1, 2, 3].into()))
+        .await
+        .expect("send");
+    let closed = next_close(&mut socket).await;
+    assert_eq!(closed, Some(CloseCode::Unsupported));
+    server.stop().await;
+}
+
+async fn next_close(socket: &mut Socket) -> Option<CloseCode> {
+    loop {
+        match tokio::time::timeout(Duration::from_secs(10), socket.next())
+            .await
+            .expect("close within 10 s")
+        {
+            Some(Ok(Message::Close(frame))) => return frame.map(|f| f.code),
+            Some(Ok(_)) => continue,
+            Some(Err(_)) | None => return None,
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unknown_models_idle_sessions_limits_and_hang_ups() {
+    let dir = demo_dir();
+    let server = TestServer::start_with(Config {
+        models_dir: dir.path().to_path_buf(),
+        session_idle_timeout: Duration::from_millis(300),
+        max_sessions: 1,
+        ..test_config()
+    })
+    .await;
+    // 404 before the upgrade.
+    let url = format!(
+        "{}/v1/models/nope/stream",
+        server.base.replace("http://", "ws://")
+    );
+    match tokio_tungstenite::connect_async(url).await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 404),
+        other => panic!("expected 404, got {other:?}"),
+    }
+    // A plain GET (no upgrade) is told what the route is.
+    server
+        .get("/v1/models/demo/stream")
+        .await
+        .problem(426, "websocket-required");
+
+    // Idle: closed with 4408.
+    let mut socket = connect(&server, "").await;
+    assert_eq!(next_json(&mut socket).await["type"], "session");
+    // The only session slot is taken: a second gets 503.
+    let url = format!(
+        "{}/v1/models/demo/stream",
+        server.base.replace("http://", "ws://")
+    );
+    match tokio_tungstenite::connect_async(url).await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 503),
+        other => panic!("expected 503, got {other:?}"),
+    }
+    assert_eq!(next_close(&mut socket).await, Some(CloseCode::from(4408)));
+    drop(socket);
+
+    // Hanging up mid-stream leaves the server healthy and the slot free again.
+    let mut socket = connect(&server, "").await;
+    next_json(&mut socket).await;
+    let (_, samples) = trajectory(1);
+    for s in &samples[..30] {
+        send(&mut socket, &serde_json::to_value(s).expect("sample")).await;
+    }
+    drop(socket);
+    let mut freed = false;
+    for _ in 0..50 {
+        let metrics = server.get("/metrics").await.text();
+        if metrics.contains("handover_sessions_active 0") {
+            freed = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert!(freed, "the session ended");
+    assert_eq!(server.get("/healthz").await.status, 200);
+    let mut socket = connect(&server, "").await;
+    assert_eq!(next_json(&mut socket).await["type"], "session");
+    socket.close(None).await.expect("close");
+    server.stop().await;
+}
