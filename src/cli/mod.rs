@@ -7,11 +7,13 @@
 //! - `fit` ([`fit`]): fits a model file.
 //! - `evaluate` ([`evaluate`]): held-out or cross-validated metrics of SPEC 7.
 //! - `serve` ([`serve`]): the HTTP service.
+//! - `replay` ([`replay`]): streams a recorded trajectory to a server's WebSocket session.
 
 pub mod evaluate;
 pub mod fit;
 pub mod model_args;
 pub mod output;
+pub mod replay;
 pub mod serve;
 pub mod synth;
 pub mod validate;
@@ -53,6 +55,12 @@ pub enum Command {
     ///
     /// With no flags it listens on 127.0.0.1:8080 with the registry in ./models.
     Serve(serve::Args),
+    /// Stream a recorded trajectory to a running server and print the events with latencies.
+    ///
+    /// Opens a WebSocket session on --model, sends the trajectory's samples at their recorded
+    /// pace (or --rate), and prints eliminations, the nomination and predictions as they
+    /// arrive, each with the time since the sample that caused it was sent.
+    Replay(replay::Args),
 }
 
 impl Command {
@@ -64,6 +72,7 @@ impl Command {
             Command::Fit(args) => args.run(),
             Command::Evaluate(args) => args.run(),
             Command::Serve(args) => args.run(),
+            Command::Replay(args) => args.run(),
         }
     }
 }

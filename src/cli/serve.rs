@@ -37,6 +37,19 @@ pub struct Args {
     /// Origins allowed to call the API from a browser (comma-separated); none by default.
     #[arg(long, env = "HANDOVER_CORS_ORIGINS", value_delimiter = ',')]
     pub cors_origins: Vec<String>,
+    /// Streaming sessions open at once; more get 503 before the upgrade.
+    #[arg(long, env = "HANDOVER_MAX_SESSIONS", default_value_t = Config::DEFAULT_MAX_SESSIONS)]
+    pub max_sessions: usize,
+    /// A streaming session without a message for this long is closed (code 4408), seconds.
+    #[arg(long, env = "HANDOVER_SESSION_IDLE_TIMEOUT_S", default_value_t = Config::DEFAULT_SESSION_IDLE_TIMEOUT_S)]
+    pub session_idle_timeout_s: f64,
+    /// Samples between prediction refreshes of a streaming session after nomination.
+    #[arg(long, env = "HANDOVER_PREDICTION_REFRESH_STEPS", default_value_t = Config::DEFAULT_PREDICTION_REFRESH_STEPS)]
+    pub prediction_refresh_steps: usize,
+    /// Messages per second one streaming session may send (0: no limit); beyond it the
+    /// session is closed (code 4429).
+    #[arg(long, env = "HANDOVER_MAX_MESSAGES_PER_S", default_value_t = Config::DEFAULT_MAX_MESSAGES_PER_S)]
+    pub max_messages_per_s: u32,
     /// Log filter (tracing's EnvFilter syntax), e.g. `info` or `handover=debug`.
     #[arg(long, env = "HANDOVER_LOG", default_value = "info")]
     pub log: String,
@@ -50,9 +63,16 @@ impl Args {
                 self.request_timeout_s
             )));
         }
-        if self.fit_workers == 0 || self.compute_slots == 0 {
+        if !(self.session_idle_timeout_s.is_finite() && self.session_idle_timeout_s > 0.0) {
+            return Err(CliError::Usage(format!(
+                "--session-idle-timeout-s {}: must be a positive number of seconds",
+                self.session_idle_timeout_s
+            )));
+        }
+        if self.fit_workers == 0 || self.compute_slots == 0 || self.prediction_refresh_steps == 0 {
             return Err(CliError::Usage(
-                "--fit-workers and --compute-slots must be at least 1".into(),
+                "--fit-workers, --compute-slots and --prediction-refresh-steps must be at least 1"
+                    .into(),
             ));
         }
         Ok(Config {
@@ -64,6 +84,10 @@ impl Args {
             request_timeout: Duration::from_secs_f64(self.request_timeout_s),
             compute_slots: self.compute_slots,
             cors_origins: self.cors_origins.clone(),
+            max_sessions: self.max_sessions,
+            session_idle_timeout: Duration::from_secs_f64(self.session_idle_timeout_s),
+            prediction_refresh_steps: self.prediction_refresh_steps,
+            max_messages_per_s: self.max_messages_per_s,
             ..Config::default()
         })
     }
@@ -92,6 +116,10 @@ impl Args {
                 request_timeout_s = config.request_timeout.as_secs_f64(),
                 compute_slots = config.compute_slots,
                 cors_origins = ?config.cors_origins,
+                max_sessions = config.max_sessions,
+                session_idle_timeout_s = config.session_idle_timeout.as_secs_f64(),
+                prediction_refresh_steps = config.prediction_refresh_steps,
+                max_messages_per_s = config.max_messages_per_s,
                 "configuration"
             );
             let server = Server::bind(config)

@@ -177,8 +177,14 @@ impl Server {
             shutdown.await;
             state.shutdown.send_replace(true);
         };
+        // Small frames at 240 Hz: Nagle's algorithm would hold replies back.
+        let listener = axum::serve::ListenerExt::tap_io(self.listener, |tcp| {
+            if let Err(e) = tcp.set_nodelay(true) {
+                tracing::debug!(error = %e, "cannot set TCP_NODELAY");
+            }
+        });
         axum::serve(
-            self.listener,
+            listener,
             app.into_make_service_with_connect_info::<SocketAddr>(),
         )
         .with_graceful_shutdown(shutdown)

@@ -322,3 +322,51 @@ async fn unknown_models_idle_sessions_limits_and_hang_ups() {
     socket.close(None).await.expect("close");
     server.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_replay_client_prints_the_nomination_with_latencies() {
+    let dir = demo_dir();
+    let server = TestServer::start(dir.path()).await;
+    let file = dir.path().join("test.json");
+    let set = generate(&SynthOptions {
+        seed: 4242,
+        conditions: 10,
+        trajectories: 2,
+        rate_hz: 240.0,
+    });
+    std::fs::write(&file, serde_json::to_vec(&set).expect("encode")).expect("write");
+    let output = tokio::process::Command::new(env!("CARGO_BIN_EXE_handover"))
+        .args([
+            "replay",
+            "--url",
+            &server.base,
+            "--model",
+            "demo",
+            "--condition",
+            "b-u",
+        ])
+        .arg(&file)
+        .args(["--rate", "0"])
+        .output()
+        .await
+        .expect("run replay");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let samples = set.conditions[1].trajectories[0].samples.len();
+    assert!(
+        stdout.contains(&format!("{samples} of {samples} samples answered")),
+        "{stdout}"
+    );
+    assert!(stdout.contains("nominated b-u by"), "{stdout}");
+    assert!(stdout.contains("prediction for b-u"), "{stdout}");
+    assert!(
+        stdout.contains("(correct; true condition \"b-u\")"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("latency p50"), "{stdout}");
+    server.stop().await;
+}

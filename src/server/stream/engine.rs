@@ -344,3 +344,199 @@ pub async fn run<I, O>(
         h.abort();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::convert::Infallible;
+    use std::sync::Mutex;
+
+    use futures_util::stream;
+
+    use super::*;
+    use crate::dataset::TrainingSet;
+    use crate::dataset::synth::{SynthOptions, generate};
+    use crate::gp::FitOptions;
+    use crate::model::{Model, ModelOptions};
+
+    fn model() -> (Arc<ReadyModel>, Vec<SampleDoc>) {
+        let doc = generate(&SynthOptions {
+            seed: 5,
+            conditions: 2,
+            trajectories: 3,
+            rate_hz: 60.0,
+        });
+        let test = doc.conditions[0].trajectories[0].samples.clone();
+        let set = TrainingSet::from_doc(doc).expect("valid");
+        let options = ModelOptions {
+            fit: FitOptions {
+                max_points: Some(60),
+                hyper_points: Some(30),
+                starts: 1,
+                max_iter: 10,
+                ..FitOptions::default()
+            },
+            calibrate: false,
+            ..ModelOptions::default()
+        };
+        let model = Model::fit(&set, "t", options, &|_| {}).expect("fit");
+        (Arc::new(ReadyModel::new(model)), test)
+    }
+
+    fn options(model: &ReadyModel) -> SessionOptions {
+        SessionOptions {
+            model_id: "t".into(),
+            params: model.model.options.decision,
+            idle_timeout: Duration::from_secs(5),
+            refresh_steps: 10,
+            max_messages_per_s: 0,
+        }
+    }
+
+    /// Runs a session over `frames` (then the client hangs up, unless `hold`), returns what it sent.
+    async fn session(
+        model: Arc<ReadyModel>,
+        options: SessionOptions,
+        frames: Vec<Inbound>,
+        hold: bool,
+        shutdown: watch::Receiver<bool>,
+    ) -> Vec<Outbound> {
+        let sent = Arc::new(Mutex::new(Vec::new()));
+        let sink = futures_util::sink::unfold(sent.clone(), |sent, o: Outbound| async move {
+            sent.lock().expect("lock").push(o);
+            Ok::<_, Infallible>(sent)
+        });
+        let incoming = stream::iter(frames);
+        let metrics = Metrics::default();
+        if hold {
+            let incoming = incoming.chain(stream::pending());
+            run(
+                Box::pin(incoming),
+                Box::pin(sink),
+                model,
+                options,
+                &metrics,
+                shutdown,
+            )
+            .await;
+        } else {
+            run(
+                Box::pin(incoming),
+                Box::pin(sink),
+                model,
+                options,
+                &metrics,
+                shutdown,
+            )
+            .await;
+        }
+        let out = sent.lock().expect("lock").clone();
+        out
+    }
+
+    fn texts(out: &[Outbound]) -> Vec<serde_json::Value> {
+        out.iter()
+            .filter_map(|o| match o {
+                Outbound::Text(t) => serde_json::from_str(t).ok(),
+                Outbound::Close { .. } => None,
+            })
+            .collect()
+    }
+
+    #[tokio::test]
+    async fn one_probabilities_message_per_sample_and_errors_in_between() {
+        let (model, samples) = model();
+        let (_tx, rx) = watch::channel(false);
+        let mut frames: Vec<Inbound> = samples[..20]
+            .iter()
+            .map(|s| Inbound::Text(serde_json::to_string(s).expect("encode")))
+            .collect();
+        frames.insert(5, Inbound::Text("{oops".into()));
+        let out = session(model.clone(), options(&model), frames, false, rx).await;
+        let messages = texts(&out);
+        assert_eq!(messages[0]["type"], "session");
+        let steps: Vec<u64> = messages
+            .iter()
+            .filter(|m| m["type"] == "probabilities")
+            .map(|m| m["step"].as_u64().expect("step"))
+            .collect();
+        assert_eq!(steps, (1..=20).collect::<Vec<_>>());
+        let errors: Vec<_> = messages.iter().filter(|m| m["type"] == "error").collect();
+        assert_eq!(errors.len(), 1);
+        assert_eq!(errors[0]["code"], "malformed-json");
+        assert!(
+            !out.iter().any(|o| matches!(o, Outbound::Close { .. })),
+            "hang-up: no close frame"
+        );
+    }
+
+    #[tokio::test]
+    async fn binary_frames_close_with_1003_and_shutdown_with_1001() {
+        let (model, _) = model();
+        let (_tx, rx) = watch::channel(false);
+        let out = session(
+            model.clone(),
+            options(&model),
+            vec![Inbound::Binary],
+            true,
+            rx,
+        )
+        .await;
+        assert!(matches!(
+            out.last(),
+            Some(Outbound::Close {
+                code: close::UNSUPPORTED_DATA,
+                ..
+            })
+        ));
+
+        let (tx, rx) = watch::channel(false);
+        let run = tokio::spawn(session(model.clone(), options(&model), vec![], true, rx));
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        tx.send_replace(true);
+        let out = run.await.expect("session");
+        assert!(matches!(
+            out.last(),
+            Some(Outbound::Close {
+                code: close::GOING_AWAY,
+                ..
+            })
+        ));
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn idle_sessions_close_with_4408_and_floods_with_4429() {
+        let (model, samples) = model();
+        let (_tx, rx) = watch::channel(false);
+        let out = session(model.clone(), options(&model), vec![], true, rx).await;
+        assert!(matches!(
+            out.last(),
+            Some(Outbound::Close {
+                code: close::IDLE,
+                ..
+            })
+        ));
+
+        let (_tx, rx) = watch::channel(false);
+        let frames = samples[..30]
+            .iter()
+            .map(|s| Inbound::Text(serde_json::to_string(s).expect("encode")))
+            .collect();
+        let limited = SessionOptions {
+            max_messages_per_s: 25,
+            ..options(&model)
+        };
+        let out = session(model.clone(), limited, frames, true, rx).await;
+        let answered = texts(&out)
+            .iter()
+            .filter(|m| m["type"] == "probabilities")
+            .count();
+        assert_eq!(answered, 25);
+        assert!(matches!(
+            out.last(),
+            Some(Outbound::Close {
+                code: close::RATE_LIMITED,
+                ..
+            })
+        ));
+    }
+}
