@@ -15,7 +15,9 @@
 //! - [`classify`]: the streaming classifier: closest-pose search, similarities, decision rules.
 //! - [`evaluate`]: replay of held-out trajectories, SPEC 7 metrics, seeded folds.
 //! - [`model`]: a fitted model (GPs, classifier index, options), versioned on disk.
-//! - [`predict`]: the rollout of the nominated condition's GP.
+//! - [`predict`]: the rollout of the nominated condition's GP (the predicted trajectory).
+//! - [`final_pose`]: the predicted final hand pose, a per-condition, per-phase regression on the
+//!   observed motion.
 //! - [`cli`]: the `handover` command line, one file per subcommand.
 //!
 //! The maths knows nothing of the network; the service modules sit on top of it.
@@ -24,6 +26,7 @@ pub mod classify;
 pub mod cli;
 pub mod dataset;
 pub mod evaluate;
+pub mod final_pose;
 pub mod geometry;
 pub mod gp;
 pub mod model;

@@ -3,11 +3,13 @@
 
 use std::time::Instant;
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::classify::{Classifier, ConditionIndex, DecisionParams, Similarity, TrajectoryIndex};
 use crate::dataset::{Condition, TrainingSet};
 use crate::evaluate::calibrate::{Calibration, calibrate};
+use crate::final_pose::{DEFAULT_LAG_S, FinalPose, FinalPoseEstimator, Observed};
 use crate::geometry::{PackedPose, Pose, d_arc};
 use crate::gp::{ConditionGp, FitOptions, GpError, Hyperparameters, KernelKind, fit_conditions};
 
@@ -37,6 +39,18 @@ pub struct ConditionModel {
     pub trajectories: Vec<Vec<PackedPose>>,
     /// Time stamps of those poses (seconds), for the kinematic similarity's velocities.
     pub times: Vec<Vec<f64>>,
+    /// The final-pose regression on the observed motion ([`crate::final_pose`]); absent in
+    /// model files written before it existed, where the rollout's endpoint stands in.
+    #[serde(default)]
+    pub final_pose: Option<FinalPoseEstimator>,
+}
+
+impl ConditionModel {
+    /// The predicted final pose for an observation of this condition, when the model has an
+    /// estimator.
+    pub fn predict_final(&self, observed: &Observed) -> Option<FinalPose> {
+        self.final_pose.as_ref().map(|e| e.predict(observed))
+    }
 }
 
 /// Everything that decides how a model is fitted and classifies.
@@ -116,9 +130,14 @@ impl Model {
                     .map(|t| t.poses.iter().map(Pose::packed).collect())
                     .collect(),
                 times: c.trajectories.iter().map(|t| t.t.clone()).collect(),
+                final_pose: None,
                 gp,
             })
-            .collect();
+            .collect::<Vec<_>>();
+        let mut conditions = conditions;
+        conditions.par_iter_mut().for_each(|c| {
+            c.final_pose = FinalPoseEstimator::fit(&c.trajectories, &c.times, DEFAULT_LAG_S);
+        });
         let mut model = Self {
             format_version: FORMAT_VERSION,
             name: name.to_string(),

@@ -33,10 +33,14 @@ pub struct ReplayOutcome {
     pub nomination: Option<(usize, usize)>,
     /// Rollout horizon (steps) estimated from the phase at nomination.
     pub nomination_horizon: Option<usize>,
+    /// Phase of the nominated condition at nomination (SPEC 6).
+    pub nomination_phase: Option<f64>,
     /// Answer after `ceil(f T)` samples for each of [`FRACTIONS`].
     pub answers_at: [usize; 5],
     /// Rollout horizon after `ceil(f T)` samples, when nominated by then.
     pub horizons_at: [Option<usize>; 5],
+    /// Phase of the nominated condition after `ceil(f T)` samples, when nominated by then.
+    pub phases_at: [Option<f64>; 5],
     /// Final answer: the nominated condition, else the integral's argmax over the whole trajectory.
     pub answer: usize,
     /// Wall time of each `Classifier::update` call, in nanoseconds.
@@ -63,10 +67,12 @@ pub fn replay(
     let checkpoints = FRACTIONS.map(|f| ((f * len as f64).ceil() as usize).clamp(1, len));
     let mut answers_at = [0; 5];
     let mut horizons_at = [None; 5];
+    let mut phases_at = [None; 5];
     let mut stream = classifier.stream(params);
     let mut decisions: Vec<Decision> = Vec::with_capacity(classifier.conditions().len() + 1);
     let mut nomination = None;
     let mut nomination_horizon = None;
+    let mut nomination_phase = None;
     let mut update_ns = Vec::with_capacity(len);
     for (k, (pose, &tk)) in poses.iter().zip(t).enumerate() {
         let start = Instant::now();
@@ -76,12 +82,14 @@ pub fn replay(
             if let Decision::Nominated { condition, .. } = d {
                 nomination = Some((*condition, k + 1));
                 nomination_horizon = Some(classifier.horizon(&stream, *condition));
+                nomination_phase = Some(classifier.phase(&stream, *condition));
             }
         }
         for (c, &at) in checkpoints.iter().enumerate() {
             if at == k + 1 {
                 answers_at[c] = stream.rules().answer();
                 horizons_at[c] = stream.nominated().map(|n| classifier.horizon(&stream, n));
+                phases_at[c] = stream.nominated().map(|n| classifier.phase(&stream, n));
             }
         }
     }
@@ -90,8 +98,10 @@ pub fn replay(
         len,
         nomination,
         nomination_horizon,
+        nomination_phase,
         answers_at,
         horizons_at,
+        phases_at,
         answer: stream.rules().answer(),
         update_ns,
     }

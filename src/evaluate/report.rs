@@ -4,9 +4,13 @@
 //! - velocity RMSE in `d_mag` (paper: 0.0029): for every sample after nomination, `d_mag`
 //!   between the true next pose and the pose reached by applying the nominated GP's predicted
 //!   velocity for the true sample period to the true pose;
-//! - final pose error: the rollout from the pose at nomination over the phase-estimated horizon,
-//!   its last pose against the true final pose (position in metres, rotation in degrees), next
-//!   to the spread of the true condition's training final poses.
+//! - final pose error: the product's predicted final pose at nomination against the true final
+//!   pose (position in metres, rotation in degrees), next to the spread of the true condition's
+//!   training final poses. The predicted final pose is the nominated condition's
+//!   [`crate::final_pose`] regression on the observed motion (the rollout's endpoint for model
+//!   files without one); the endpoint of the GP rollout from the pose at nomination over the
+//!   phase-estimated horizon (the predicted trajectory) is reported beside it as
+//!   `rollout_final_*`.
 
 use serde::{Deserialize, Serialize};
 
@@ -14,8 +18,10 @@ use super::folds::split;
 use super::{
     ConditionMetrics, FRACTIONS, ReplayOutcome, Timing, classification_metrics, replay, timing,
 };
+use crate::classify::kinematics::trajectory_velocities;
 use crate::classify::{DecisionParams, Similarity};
 use crate::dataset::TrainingSet;
+use crate::final_pose::observed_at;
 use crate::geometry::{PackedPose, Pose, d_mag, rollout_step};
 use crate::model::{Model, ModelError, ModelOptions, PoseSpread, rotation_error_deg};
 use crate::predict::{RolloutScratch, StdStride, rollout_into};
@@ -51,14 +57,23 @@ pub struct Report {
     pub nomination_precision: f64,
     /// `None` when nothing was nominated.
     pub velocity_rmse_dmag: Option<f64>,
+    /// Error of the predicted final pose at nomination ([`crate::final_pose`]).
     pub final_position_error_m: Option<f64>,
     pub final_rotation_error_deg: Option<f64>,
+    /// Error of the GP rollout's last pose at nomination (the predicted trajectory's end).
+    #[serde(default)]
+    pub rollout_final_position_error_m: Option<f64>,
+    #[serde(default)]
+    pub rollout_final_rotation_error_deg: Option<f64>,
     /// The same position error for the prediction "the hand stays at its pose at nomination",
     /// the yardstick a rollout has to beat.
     pub stand_still_position_error_m: Option<f64>,
-    /// Final position error of the rollout refreshed after `ceil(f T)` samples (trajectories
-    /// nominated by then), keys as in `accuracy_at`.
+    /// Final position error of the prediction refreshed after `ceil(f T)` samples
+    /// (trajectories nominated by then), keys as in `accuracy_at`.
     pub final_position_error_at: std::collections::BTreeMap<String, Option<f64>>,
+    /// The same for the rollout's last pose.
+    #[serde(default)]
+    pub rollout_final_position_error_at: std::collections::BTreeMap<String, Option<f64>>,
     /// Mean training final-pose spread of the test trajectories' true conditions.
     pub final_pose_spread: PoseSpread,
     /// Fitting wall time (mean over folds in cross-validation); 0 for a model read from disk.
@@ -121,10 +136,13 @@ pub struct Accumulator {
     pos_err: f64,
     rot_err: f64,
     n_final: usize,
+    rollout_pos_err: f64,
+    rollout_rot_err: f64,
     /// Position error of "the hand stays where it is at nomination".
     still_err: f64,
     /// Position error sum and count of the rollout refreshed at each of [`FRACTIONS`].
     refreshed: [(f64, usize); 5],
+    refreshed_rollout: [(f64, usize); 5],
     spread_pos: f64,
     spread_rot: f64,
     fit_seconds: Vec<f64>,
@@ -183,7 +201,7 @@ impl Accumulator {
                     }
                     let mut rollout_scratch = RolloutScratch::new(gp);
                     let truth_final = traj.poses[traj.poses.len() - 1];
-                    let mut final_of = |from: usize, horizon: usize| {
+                    let mut rollout_end = |from: usize, horizon: usize| {
                         let start = traj.poses[from];
                         rollout_into(
                             gp,
@@ -196,19 +214,43 @@ impl Accumulator {
                         );
                         rollout.last().map_or(start, |p| p.pose())
                     };
-                    let predicted = final_of(step - 1, horizon);
+                    let condition = &model.conditions[nominated];
+                    let velocities = condition
+                        .final_pose
+                        .as_ref()
+                        .map(|e| trajectory_velocities(&packed, &traj.t, e.lag_s));
+                    // The product's final pose after sample `from` (0-based) at `phase`.
+                    let predicted_final = |from: usize, phase: f64, rolled: Pose| match &velocities
+                    {
+                        Some(v) => condition
+                            .predict_final(&observed_at(&packed, &traj.t, v, from, phase))
+                            .map_or(rolled, |f| Pose::from_arrays(f.position, f.orientation)),
+                        None => rolled,
+                    };
+                    let rolled = rollout_end(step - 1, horizon);
+                    let phase = outcome.nomination_phase.unwrap_or(0.0);
+                    let predicted = predicted_final(step - 1, phase, rolled);
                     self.pos_err += (predicted.position - truth_final.position).norm();
                     self.rot_err +=
                         rotation_error_deg(&predicted.orientation, &truth_final.orientation);
+                    self.rollout_pos_err += (rolled.position - truth_final.position).norm();
+                    self.rollout_rot_err +=
+                        rotation_error_deg(&rolled.orientation, &truth_final.orientation);
                     self.still_err += (traj.poses[step - 1].position - truth_final.position).norm();
                     self.n_final += 1;
                     let len = traj.poses.len();
                     for (c, f) in FRACTIONS.iter().enumerate() {
-                        if let Some(h) = outcome.horizons_at[c] {
+                        if let (Some(h), Some(phase)) =
+                            (outcome.horizons_at[c], outcome.phases_at[c])
+                        {
                             let at = ((f * len as f64).ceil() as usize).clamp(1, len);
-                            let p = final_of(at - 1, h);
+                            let rolled = rollout_end(at - 1, h);
+                            let p = predicted_final(at - 1, phase, rolled);
                             self.refreshed[c].0 += (p.position - truth_final.position).norm();
                             self.refreshed[c].1 += 1;
+                            self.refreshed_rollout[c].0 +=
+                                (rolled.position - truth_final.position).norm();
+                            self.refreshed_rollout[c].1 += 1;
                         }
                     }
                 }
@@ -245,10 +287,17 @@ impl Accumulator {
             velocity_rmse_dmag: mean_or_none(self.sq_err, self.n_err).map(f64::sqrt),
             final_position_error_m: mean_or_none(self.pos_err, self.n_final),
             final_rotation_error_deg: mean_or_none(self.rot_err, self.n_final),
+            rollout_final_position_error_m: mean_or_none(self.rollout_pos_err, self.n_final),
+            rollout_final_rotation_error_deg: mean_or_none(self.rollout_rot_err, self.n_final),
             stand_still_position_error_m: mean_or_none(self.still_err, self.n_final),
             final_position_error_at: FRACTIONS
                 .iter()
                 .zip(self.refreshed)
+                .map(|(f, (sum, count))| (format!("{f:.1}"), mean_or_none(sum, count)))
+                .collect(),
+            rollout_final_position_error_at: FRACTIONS
+                .iter()
+                .zip(self.refreshed_rollout)
                 .map(|(f, (sum, count))| (format!("{f:.1}"), mean_or_none(sum, count)))
                 .collect(),
             final_pose_spread: PoseSpread {
