@@ -86,7 +86,7 @@ pub struct FinalPose {
 }
 
 /// A ridge regression from standardised features to 3 outputs:
-/// `y = y_mean + beta^T ((x - x_mean) / x_scale)`.
+/// `y = [x[0..3] if relative] + y_mean + beta^T ((x - x_mean) / x_scale)`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Ridge {
     pub x_mean: [f64; FEATURES],
@@ -96,6 +96,12 @@ pub struct Ridge {
     pub beta: [[f64; FEATURES]; 3],
     /// The chosen penalty; `None`: intercept only (`beta = 0`).
     pub lambda: Option<f64>,
+    /// The regression predicts the offset of the target from the current pose (features
+    /// 0-2), added back: `y = x[0..3] + ...`. Chosen by the same cross-validation; it shrinks
+    /// towards "the hand stays" instead of towards the mean final pose, which wins late in
+    /// the motion.
+    #[serde(default)]
+    pub relative: bool,
     /// Leave-one-trajectory-out RMS of `|y_hat - y|` at the chosen penalty.
     pub loo_rmse: f64,
     /// Training trajectories with samples in this bin.
@@ -106,6 +112,9 @@ impl Ridge {
     fn predict(&self, x: &[f64; FEATURES]) -> [f64; 3] {
         let mut y = self.y_mean;
         for (o, yo) in y.iter_mut().enumerate() {
+            if self.relative {
+                *yo += x[o];
+            }
             for f in 0..FEATURES {
                 *yo += self.beta[o][f] * (x[f] - self.x_mean[f]) / self.x_scale[f];
             }
@@ -252,8 +261,27 @@ impl Stats {
     }
 }
 
-/// Fits one bin's ridge regression; `None` with fewer than 2 trajectories.
+/// Fits one bin's ridge regression, absolute or relative to the current pose, whichever
+/// validates better; `None` with fewer than 2 trajectories.
 fn fit_ridge(rows: &[Row], groups: usize) -> Option<Ridge> {
+    let relative: Vec<Row> = rows
+        .iter()
+        .map(|r| Row {
+            y: std::array::from_fn(|o| r.y[o] - r.x[o]),
+            ..*r
+        })
+        .collect();
+    match (
+        fit_target(rows, groups, false),
+        fit_target(&relative, groups, true),
+    ) {
+        (Some(a), Some(b)) => Some(if b.loo_rmse < a.loo_rmse { b } else { a }),
+        (a, b) => a.or(b),
+    }
+}
+
+/// Ridge regression of `rows` with the penalty chosen by leave-one-trajectory-out.
+fn fit_target(rows: &[Row], groups: usize, relative: bool) -> Option<Ridge> {
     let present: Vec<usize> = (0..groups)
         .filter(|g| rows.iter().any(|r| r.group == *g))
         .collect();
@@ -314,6 +342,7 @@ fn fit_ridge(rows: &[Row], groups: usize) -> Option<Ridge> {
         y_mean: y_mean.into(),
         beta: std::array::from_fn(|o| std::array::from_fn(|f| beta[(f, o)])),
         lambda,
+        relative,
         loo_rmse: mse.sqrt(),
         trajectories: present.len(),
     })
@@ -327,6 +356,7 @@ fn constant(y: [f64; 3], rmse: f64, trajectories: usize) -> Ridge {
         y_mean: y,
         beta: [[0.0; FEATURES]; 3],
         lambda: None,
+        relative: false,
         loo_rmse: rmse,
         trajectories,
     }

@@ -296,6 +296,31 @@ mod tests {
     }
 
     #[test]
+    fn a_model_file_without_final_pose_estimators_still_loads_and_falls_back_to_none() {
+        let (set, model) = small_model();
+        assert!(model.conditions.iter().all(|c| c.final_pose.is_some()));
+        let mut value = serde_json::to_value(&model).unwrap();
+        for c in value["conditions"].as_array_mut().unwrap() {
+            c.as_object_mut().unwrap().remove("final_pose");
+        }
+        let back = Model::from_json(&serde_json::to_vec(&value).unwrap()).unwrap();
+        let poses: Vec<PackedPose> = set.conditions[0].trajectories[0]
+            .poses
+            .iter()
+            .map(Pose::packed)
+            .collect();
+        let observed = crate::final_pose::Observed {
+            start: poses[0],
+            current: poses[20],
+            velocity: [0.0; 6],
+            elapsed_s: 0.3,
+            phase: 0.5,
+        };
+        assert!(back.conditions[0].predict_final(&observed).is_none());
+        assert!(model.conditions[0].predict_final(&observed).is_some());
+    }
+
+    #[test]
     fn a_model_file_of_another_format_version_is_refused_by_number() {
         let (_, model) = small_model();
         let mut value = serde_json::to_value(&model).unwrap();

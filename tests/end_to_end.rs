@@ -1,5 +1,5 @@
 //! End to end on synthetic paper-like data: fit on one seeded set, stream a second seeded set
-//! sample by sample through the classifier, roll out the nominated GP.
+//! sample by sample through the classifier, roll out the nominated GP and predict the final pose.
 #![allow(clippy::float_cmp)] // accuracy must be exactly 1
 
 use handover::dataset::TrainingSet;
@@ -38,20 +38,47 @@ fn paper_like_handovers_are_named_correctly_before_half_way_and_their_end_is_pre
         100.0 * report.mean_nomination_fraction
     );
     // The rollout from the pose at nomination: far better than assuming the hand stops there.
-    let at_nomination = report.final_position_error_m.expect("nominations happened");
+    let rollout = report
+        .rollout_final_position_error_m
+        .expect("nominations happened");
     let still = report
         .stand_still_position_error_m
         .expect("nominations happened");
     assert!(
-        at_nomination * 5.0 < still,
-        "rollout final position error {at_nomination:.4} m against {still:.4} m standing still"
+        rollout * 5.0 < still,
+        "rollout final position error {rollout:.4} m against {still:.4} m standing still"
     );
-    // Refreshed as the motion goes on, it ends within the human spread of final poses. (At
-    // nomination, about half way, it does not: see RESULTS.md.)
+    // Refreshed as the motion goes on, the rollout ends within the human spread of final poses.
     let spread = report.final_pose_spread.position_m;
+    let refreshed = report.rollout_final_position_error_at["0.8"].expect("nominated by 80 %");
+    assert!(
+        refreshed < spread,
+        "rollout refreshed at 80 %: final position error {refreshed:.4} m against a spread of {spread:.4} m"
+    );
+    // The predicted final pose (the regression on the observed motion) is within the human
+    // spread already at nomination, about half way, and beats the rollout's endpoint.
+    let at_nomination = report.final_position_error_m.expect("nominations happened");
+    assert!(
+        at_nomination < spread,
+        "final position error at nomination {at_nomination:.4} m against a spread of {spread:.4} m"
+    );
+    assert!(
+        at_nomination * 5.0 < still && at_nomination < rollout,
+        "final position error at nomination {at_nomination:.4} m, rollout {rollout:.4} m, standing still {still:.4} m"
+    );
     let refreshed = report.final_position_error_at["0.8"].expect("nominated by 80 %");
     assert!(
         refreshed < spread,
         "refreshed at 80 %: final position error {refreshed:.4} m against a spread of {spread:.4} m"
+    );
+    let rotation = report
+        .final_rotation_error_deg
+        .expect("nominations happened");
+    let rollout_rotation = report
+        .rollout_final_rotation_error_deg
+        .expect("nominations happened");
+    assert!(
+        rotation < rollout_rotation,
+        "final rotation error {rotation:.2} deg against the rollout's {rollout_rotation:.2} deg"
     );
 }

@@ -146,15 +146,22 @@ pub fn table(r: &Report) -> String {
         r.final_pose_spread.position_m,
         r.final_pose_spread.rotation_deg
     );
-    let _ = write!(
+    let _ = writeln!(
         s,
-        "final position error if the hand stood still {} m; rollout refreshed at:",
+        "GP rollout endpoint: position error {} m, rotation error {} deg; if the hand stood still {} m",
+        opt(r.rollout_final_position_error_m, 3),
+        opt(r.rollout_final_rotation_error_deg, 1),
         opt(r.stand_still_position_error_m, 3)
     );
+    let _ = write!(s, "final position error refreshed at:");
     for (f, e) in &r.final_position_error_at {
         let _ = write!(s, "  {f}: {}", opt(*e, 3));
     }
-    let _ = writeln!(s);
+    let _ = write!(s, "  (rollout:");
+    for (f, e) in &r.rollout_final_position_error_at {
+        let _ = write!(s, " {f}: {}", opt(*e, 3));
+    }
+    let _ = writeln!(s, ")");
     let _ = writeln!(
         s,
         "fit {:.1} s  classify per sample: median {:.1} us, p99 {:.1} us",
