@@ -422,28 +422,35 @@ impl FinalPoseEstimator {
                 }
             }
         }
-        // Fallback of a bin without enough data: the mean final pose.
-        let mean_position = trajectories.iter().fold([0.0; 3], |mut m, t| {
-            let l = t[t.len() - 1];
-            for a in 0..3 {
-                m[a] += l[4 + a] / groups as f64;
-            }
-            m
-        });
-        let mean_rotation = finals.iter().fold([0.0; 3], |mut m, q| {
-            let r = log_from(&reference, q);
-            for a in 0..3 {
-                m[a] += r[a] / groups as f64;
-            }
-            m
-        });
+        // Fallback of a bin without enough data: the mean final pose, with the RMS distance
+        // of the training final poses to it as its error.
+        let mean_of = |ys: &[[f64; 3]]| -> ([f64; 3], f64) {
+            let n = ys.len() as f64;
+            let m: [f64; 3] = std::array::from_fn(|a| ys.iter().map(|y| y[a]).sum::<f64>() / n);
+            let sq = ys
+                .iter()
+                .map(|y| (0..3).map(|a| (y[a] - m[a]).powi(2)).sum::<f64>())
+                .sum::<f64>();
+            (m, (sq / n).sqrt())
+        };
+        let final_positions: Vec<[f64; 3]> = trajectories
+            .iter()
+            .map(|t| {
+                let l = t[t.len() - 1];
+                [l[4], l[5], l[6]]
+            })
+            .collect();
+        let final_rotations: Vec<[f64; 3]> =
+            finals.iter().map(|q| log_from(&reference, q)).collect();
+        let (mean_position, position_rms) = mean_of(&final_positions);
+        let (mean_rotation, rotation_rms) = mean_of(&final_rotations);
         let bins = (0..PHASE_BINS)
             .map(|b| PhaseBin {
                 phase: b as f64 * spacing,
                 position: fit_ridge(&position_rows[b], groups)
-                    .unwrap_or_else(|| constant(mean_position, f64::NAN, 0)),
+                    .unwrap_or_else(|| constant(mean_position, position_rms, 0)),
                 rotation: fit_ridge(&rotation_rows[b], groups)
-                    .unwrap_or_else(|| constant(mean_rotation, f64::NAN, 0)),
+                    .unwrap_or_else(|| constant(mean_rotation, rotation_rms, 0)),
             })
             .collect();
         let r = reference.quaternion();

@@ -292,6 +292,8 @@ mod tests {
         for (a, b) in model.conditions.iter().zip(&back.conditions) {
             assert_eq!(a.gp.predict(&x), b.gp.predict(&x));
             assert_eq!(a.final_pose_spread, b.final_pose_spread);
+            assert!(a.final_pose.is_some());
+            assert_eq!(a.final_pose, b.final_pose);
         }
     }
 

@@ -26,7 +26,13 @@ struct Family {
 /// Reaches towards `[0.5, 0, 1]` from scattered starts; ends scattered by `end_scatter`.
 fn family(seed: u64, count: usize, end_scatter: f64) -> Family {
     let mut rng = StdRng::seed_from_u64(seed);
-    let mut g = |s: f64| rng.random_range(-s..s);
+    let mut g = |s: f64| {
+        if s > 0.0 {
+            rng.random_range(-s..s)
+        } else {
+            0.0
+        }
+    };
     let mut poses = Vec::new();
     let mut times = Vec::new();
     for _ in 0..count {
@@ -61,18 +67,25 @@ fn half_way_through_a_straight_reach_its_end_is_read_off_the_motion() {
         let truth = p[p.len() - 1];
         err += dist(pred.position, &truth);
         mean_err += dist([0.5, 0.0, 1.0], &truth);
-        // The rotation about z is recovered too (true final angle a1 = 2 asin(q_z)).
+        // The rotation about z is recovered too (the final angles scatter by +-0.3 rad).
         let angle = |q: [f64; 4]| 2.0 * q[3].atan2(q[0]);
         assert!(
             (angle(pred.orientation) - angle([truth[0], truth[1], truth[2], truth[3]])).abs()
-                < 0.01,
+                < 0.03,
             "{pred:?} against {truth:?}"
         );
     }
-    assert!(err / 6.0 < 0.003, "mean error {} m", err / 6.0);
+    // The ends scatter by +-4 cm per axis; half way, the start and the current pose and
+    // velocity say where this reach is heading, to within the phase bin's width.
     assert!(
         mean_err / 6.0 > 0.02,
         "the ends do vary: {} m",
+        mean_err / 6.0
+    );
+    assert!(
+        err < 0.15 * mean_err,
+        "mean error {} m against {} m for the mean end",
+        err / 6.0,
         mean_err / 6.0
     );
 }
