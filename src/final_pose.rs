@@ -19,22 +19,31 @@
 //!
 //!   `v` is the backward-difference velocity over [`DEFAULT_LAG_S`] seconds of
 //!   [`crate::classify::kinematics`] (the same rule on training data and on a live stream).
-//! - **Targets**: the final position `p(T)` and the final rotation vector `log(qbar^-1 q(T))`.
+//! - **Targets**: the final position `p(T)` and the final rotation vector `log(qbar^-1 q(T))`,
+//!   or their offsets from the current pose (`p(T) - p(k)`, `log(qbar^-1 q(T)) - log(qbar^-1
+//!   q(k))`), whichever validates better per bin: the offset shrinks towards "the hand stays"
+//!   rather than towards the mean final pose, which wins late in the motion.
 //! - **Phase bins** `phi_b = b / (B - 1)`, `B =` [`PHASE_BINS`]: bin `b` takes every sample
 //!   (a stride of about `T / 200`) whose phase is within `1 / (B - 1)` of `phi_b`, and fits a
 //!   ridge regression on standardised features,
 //!   `beta = (X^T X + lambda n I)^-1 X^T Y` (`X`, `Y` centred). `lambda` is chosen per bin by
 //!   leave-one-*trajectory*-out cross-validation from [`LAMBDAS`], or `intercept only` (the
 //!   condition's mean final pose, the prediction that scores about the final-pose spread) when
-//!   that validates better. The leave-one-out RMS error is kept as the prediction's uncertainty.
+//!   that validates better. The leave-one-out RMS error is kept as the prediction's
+//!   uncertainty ([`FinalPose::position_rmse_m`]).
+//!
+//!   The model file stores the coefficients ([`FEATURES`] per output), so changing the features
+//!   changes the file format.
 //! - **Run time**: the two bins around the live phase are evaluated and blended linearly in
 //!   phase: two `3 x 10` products per block, no allocation.
 //!
-//! Why it beats both the mean final pose and the rollout: the start pose, the current pose and
-//! velocity, the elapsed time and the phase together say how far and in which direction this
+//! Why it beats both the mean final pose and the rollout (RESULTS.md): the start pose, the
+//! current pose and velocity, the elapsed time and the phase together say how far and in which direction this
 //! repetition is heading (for a minimum-jerk reach half way through, the velocity points
 //! along `p(T) - p(0)` and the elapsed time sets its length); the regression learns that
-//! relation per phase from the condition's own repetitions.
+//! relation per phase from the condition's own repetitions. What it cannot know (on the
+//! synthetic set: the duration, the via point's offset, tracker noise on the velocity) stays
+//! in its error, about 2 cm half way through a reach.
 
 use nalgebra::{Quaternion, SMatrix, SVector, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
