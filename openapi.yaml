@@ -1689,6 +1689,9 @@ components:
         - final_rotation_error_deg
         - stand_still_position_error_m
         - final_position_error_at
+        - rollout_final_position_error_m
+        - rollout_final_rotation_error_deg
+        - rollout_final_position_error_at
         - final_pose_spread
         - fit_seconds
         - classify_us_per_sample
@@ -1740,18 +1743,40 @@ components:
           description: One-step velocity RMSE in `d_mag` after nomination.
         final_position_error_m:
           type: [number, 'null']
-          description: Final position error of the rollout from the nomination, metres.
+          description: Error of the predicted final position (the final-pose regression where the model has one, else the rollout's last pose) at nomination, metres.
         final_rotation_error_deg:
           type: [number, 'null']
-          description: Final rotation error of the rollout from the nomination, degrees.
+          description: The same for the final orientation, degrees.
+        rollout_final_position_error_m:
+          type: [number, 'null']
+          description: Final position error of the GP rollout's last pose from the nomination, metres.
+        rollout_final_rotation_error_deg:
+          type: [number, 'null']
+          description: Final rotation error of the GP rollout's last pose from the nomination, degrees.
+        rollout_final_position_error_at:
+          type: object
+          description: The rollout's final position error refreshed after `ceil(f T)` samples, by fraction `f`.
+          required: ['0.2', '0.4', '0.6', '0.8', '1.0']
+          additionalProperties: false
+          properties:
+            '0.2':
+              type: [number, 'null']
+            '0.4':
+              type: [number, 'null']
+            '0.6':
+              type: [number, 'null']
+            '0.8':
+              type: [number, 'null']
+            '1.0':
+              type: [number, 'null']
         stand_still_position_error_m:
           type: [number, 'null']
           description: Position error of "the hand stays at its pose at nomination", metres.
         final_position_error_at:
           type: object
           description: >
-            Final position error of the rollout refreshed after `ceil(f T)` samples (trajectories
-            nominated by then), by fraction `f`; `null` where none was.
+            Error of the predicted final position refreshed after `ceil(f T)` samples
+            (trajectories nominated by then), by fraction `f`; `null` where none was.
           required: ['0.2', '0.4', '0.6', '0.8', '1.0']
           additionalProperties: false
           properties:
@@ -1942,8 +1967,10 @@ components:
           description: Phase estimate of the condition at the event.
     Prediction:
       type: object
-      description: The rollout of the nominated condition's GP from the latest pose.
-      required: [condition, from_step, from_t, horizon_steps, horizon_s, dt, phase, poses, final_pose]
+      description: >
+        The rollout of the nominated condition's GP from the latest pose (the predicted
+        trajectory), and the predicted final hand pose.
+      required: [condition, from_step, from_t, horizon_steps, horizon_s, dt, phase, poses, final_pose, final_pose_source, final_position_rmse_m, final_rotation_rmse_deg, rollout_final_pose]
       additionalProperties: false
       properties:
         condition:
@@ -1978,7 +2005,24 @@ components:
         final_pose:
           allOf:
             - $ref: '#/components/schemas/TimedPose'
-          description: The last predicted pose (the current pose when the horizon is 0).
+          description: >
+            The predicted final hand pose at the end of the horizon: the condition's
+            final-pose regression on the observed motion (start pose, current pose, velocity,
+            elapsed time, per phase bin) where the model has one, else the rollout's last pose.
+        final_pose_source:
+          type: string
+          enum: [regression, rollout]
+          description: Which estimate `final_pose` is.
+        final_position_rmse_m:
+          type: [number, 'null']
+          description: Leave-one-trajectory-out RMS position error of the regression at this phase on the training set, metres (`null` for the rollout).
+        final_rotation_rmse_deg:
+          type: [number, 'null']
+          description: The same for the rotation, degrees.
+        rollout_final_pose:
+          allOf:
+            - $ref: '#/components/schemas/TimedPose'
+          description: The rollout's last pose (the current pose when the horizon is 0).
     PredictedPose:
       type: object
       required: [t, position, orientation, velocity_std]

@@ -3,11 +3,13 @@
 
 use std::time::Instant;
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::classify::{Classifier, ConditionIndex, DecisionParams, Similarity, TrajectoryIndex};
 use crate::dataset::{Condition, TrainingSet};
 use crate::evaluate::calibrate::{Calibration, calibrate};
+use crate::final_pose::{DEFAULT_LAG_S, FinalPose, FinalPoseEstimator, Observed};
 use crate::geometry::{PackedPose, Pose, d_arc};
 use crate::gp::{ConditionGp, FitOptions, GpError, Hyperparameters, KernelKind, fit_conditions};
 
@@ -37,6 +39,18 @@ pub struct ConditionModel {
     pub trajectories: Vec<Vec<PackedPose>>,
     /// Time stamps of those poses (seconds), for the kinematic similarity's velocities.
     pub times: Vec<Vec<f64>>,
+    /// The final-pose regression on the observed motion ([`crate::final_pose`]); absent in
+    /// model files written before it existed, where the rollout's endpoint stands in.
+    #[serde(default)]
+    pub final_pose: Option<FinalPoseEstimator>,
+}
+
+impl ConditionModel {
+    /// The predicted final pose for an observation of this condition, when the model has an
+    /// estimator.
+    pub fn predict_final(&self, observed: &Observed) -> Option<FinalPose> {
+        self.final_pose.as_ref().map(|e| e.predict(observed))
+    }
 }
 
 /// Everything that decides how a model is fitted and classifies.
@@ -209,9 +223,14 @@ impl Model {
                     .map(|t| t.poses.iter().map(Pose::packed).collect())
                     .collect(),
                 times: c.trajectories.iter().map(|t| t.t.clone()).collect(),
+                final_pose: None,
                 gp,
             })
-            .collect();
+            .collect::<Vec<_>>();
+        let mut conditions = conditions;
+        conditions.par_iter_mut().for_each(|c| {
+            c.final_pose = FinalPoseEstimator::fit(&c.trajectories, &c.times, DEFAULT_LAG_S);
+        });
         let mut model = Self {
             format_version: FORMAT_VERSION,
             name: name.to_string(),
@@ -281,6 +300,29 @@ impl Model {
                     format!("/conditions/{c}/times"),
                     "trajectories, times and trajectory_ids differ in length",
                 );
+            }
+            if let Some(e) = &cond.final_pose {
+                let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+                let ok = e.lag_s.is_finite()
+                    && e.lag_s > 0.0
+                    && finite(&e.reference)
+                    && e.reference.iter().any(|x| *x != 0.0)
+                    && !e.bins.is_empty()
+                    && e.bins.iter().all(|b| {
+                        [&b.position, &b.rotation].iter().all(|r| {
+                            finite(&r.x_mean)
+                                && finite(&r.y_mean)
+                                && r.x_scale.iter().all(|x| x.is_finite() && *x != 0.0)
+                                && r.beta.iter().all(|row| finite(row))
+                                && r.loo_rmse.is_finite()
+                        })
+                    });
+                if !ok {
+                    return bad(
+                        format!("/conditions/{c}/final_pose"),
+                        "the final-pose estimator has no bins, a non-finite number or a zero scale",
+                    );
+                }
             }
             for (j, (poses, times)) in cond.trajectories.iter().zip(&cond.times).enumerate() {
                 if poses.is_empty() || poses.len() != times.len() {
@@ -425,7 +467,34 @@ mod tests {
         for (a, b) in model.conditions.iter().zip(&back.conditions) {
             assert_eq!(a.gp.predict(&x), b.gp.predict(&x));
             assert_eq!(a.final_pose_spread, b.final_pose_spread);
+            assert!(a.final_pose.is_some());
+            assert_eq!(a.final_pose, b.final_pose);
         }
+    }
+
+    #[test]
+    fn a_model_file_without_final_pose_estimators_still_loads_and_falls_back_to_none() {
+        let (set, model) = small_model();
+        assert!(model.conditions.iter().all(|c| c.final_pose.is_some()));
+        let mut value = serde_json::to_value(&model).unwrap();
+        for c in value["conditions"].as_array_mut().unwrap() {
+            c.as_object_mut().unwrap().remove("final_pose");
+        }
+        let back = Model::from_json(&serde_json::to_vec(&value).unwrap()).unwrap();
+        let poses: Vec<PackedPose> = set.conditions[0].trajectories[0]
+            .poses
+            .iter()
+            .map(Pose::packed)
+            .collect();
+        let observed = crate::final_pose::Observed {
+            start: poses[0],
+            current: poses[20],
+            velocity: [0.0; 6],
+            elapsed_s: 0.3,
+            phase: 0.5,
+        };
+        assert!(back.conditions[0].predict_final(&observed).is_none());
+        assert!(model.conditions[0].predict_final(&observed).is_some());
     }
 
     #[test]

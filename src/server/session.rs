@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use super::registry::ReadyModel;
 use crate::classify::{Decision, DecisionParams, Event, Stream};
 use crate::dataset::{SampleDoc, SampleIssue, check_sample};
+use crate::final_pose::{DEFAULT_LAG_S, Observed, Observer};
 use crate::geometry::Pose;
 use crate::predict::{PredictedPose, RolloutScratch, StdStride, rollout_into};
 
@@ -40,8 +41,18 @@ pub struct PredictionDoc {
     pub dt: f64,
     pub phase: f64,
     pub poses: Vec<PredictedPose>,
-    /// The last predicted pose (the current pose when the horizon is 0).
+    /// The predicted final hand pose at `t = from_t + horizon_s`: the condition's final-pose
+    /// regression on the observed motion ([`crate::final_pose`]) where the model has one,
+    /// else the rollout's last pose (`final_pose_source` says which).
     pub final_pose: TimedPose,
+    /// `"regression"` or `"rollout"`.
+    pub final_pose_source: &'static str,
+    /// Leave-one-out RMS error of the regression at this phase on the training set (metres,
+    /// degrees); `null` for the rollout.
+    pub final_position_rmse_m: Option<f64>,
+    pub final_rotation_rmse_deg: Option<f64>,
+    /// The rollout's last pose (the current pose when the horizon is 0).
+    pub rollout_final_pose: TimedPose,
 }
 
 /// The classifier's state after the latest sample.
@@ -68,13 +79,22 @@ pub struct Session {
     stream: Stream,
     decisions: Vec<Decision>,
     last_pose: Option<Pose>,
+    /// Start pose and recent velocity, for the final-pose regression.
+    observer: Observer,
 }
 
 impl Session {
     /// A stream with decision parameters `params` (already validated).
     pub fn new(model: Arc<ReadyModel>, params: DecisionParams) -> Self {
         let stream = model.classifier.stream(params);
+        let lag = model
+            .model
+            .conditions
+            .iter()
+            .find_map(|c| c.final_pose.as_ref().map(|e| e.lag_s))
+            .unwrap_or(DEFAULT_LAG_S);
         Self {
+            observer: Observer::new(lag),
             model,
             params,
             stream,
@@ -112,6 +132,7 @@ impl Session {
         self.model
             .classifier
             .update(&mut self.stream, &packed, sample.t, &mut self.decisions);
+        self.observer.push(&packed, sample.t);
         self.last_pose = Some(pose);
         Ok(())
     }
@@ -140,6 +161,7 @@ impl Session {
         self.stream.reset();
         self.decisions.clear();
         self.last_pose = None;
+        self.observer.reset();
     }
 
     pub fn state(&self) -> StateDoc {
@@ -178,14 +200,16 @@ impl Session {
     /// streaming session runs it on the blocking pool and goes on classifying).
     pub fn prediction_job(&self) -> Option<PredictionJob> {
         let condition = self.stream.nominated()?;
+        let phase = self.model.classifier.phase(&self.stream, condition);
         Some(PredictionJob {
+            observed: self.observer.observed(phase),
             model: self.model.clone(),
             condition,
             pose: self.last_pose?,
             from_t: self.stream.last_t()?,
             from_step: self.stream.step(),
             horizon: self.model.classifier.horizon(&self.stream, condition),
-            phase: self.model.classifier.phase(&self.stream, condition),
+            phase,
         })
     }
 }
@@ -200,6 +224,8 @@ pub struct PredictionJob {
     pub from_step: usize,
     pub horizon: usize,
     pub phase: f64,
+    /// What the final-pose regression needs.
+    pub observed: Option<Observed>,
 }
 
 impl PredictionJob {
@@ -218,7 +244,7 @@ impl PredictionJob {
             &mut scratch,
             &mut poses,
         );
-        let final_pose = poses.last().map_or(
+        let rollout_final_pose = poses.last().map_or(
             TimedPose {
                 t: self.from_t,
                 position: self.pose.position_array(),
@@ -230,6 +256,22 @@ impl PredictionJob {
                 orientation: p.orientation,
             },
         );
+        let t_end = rollout_final_pose.t;
+        let regression = self
+            .observed
+            .as_ref()
+            .and_then(|o| condition.predict_final(o));
+        let (final_pose, final_pose_source) = match &regression {
+            Some(f) => (
+                TimedPose {
+                    t: t_end,
+                    position: f.position,
+                    orientation: f.orientation,
+                },
+                "regression",
+            ),
+            None => (rollout_final_pose, "rollout"),
+        };
         PredictionDoc {
             condition: condition.label.clone(),
             from_step: self.from_step,
@@ -240,6 +282,10 @@ impl PredictionJob {
             phase: self.phase,
             poses,
             final_pose,
+            final_pose_source,
+            final_position_rmse_m: regression.map(|f| f.position_rmse_m),
+            final_rotation_rmse_deg: regression.map(|f| f.rotation_rmse_deg),
+            rollout_final_pose,
         }
     }
 }
