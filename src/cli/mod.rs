@@ -8,9 +8,11 @@
 //! - `evaluate` ([`evaluate`]): held-out or cross-validated metrics of SPEC 7.
 //! - `serve` ([`serve`]): the HTTP service.
 //! - `replay` ([`replay`]): streams a recorded trajectory to a server's WebSocket session.
+//! - `health` ([`health`]): probes a server's `/healthz` (container health checks).
 
 pub mod evaluate;
 pub mod fit;
+pub mod health;
 pub mod model_args;
 pub mod output;
 pub mod replay;
@@ -61,6 +63,8 @@ pub enum Command {
     /// pace (or --rate), and prints eliminations, the nomination and predictions as they
     /// arrive, each with the time since the sample that caused it was sent.
     Replay(replay::Args),
+    /// Exit 0 when the server at --addr answers GET /healthz with 200 (for health checks).
+    Health(health::Args),
 }
 
 impl Command {
@@ -73,6 +77,7 @@ impl Command {
             Command::Evaluate(args) => args.run(),
             Command::Serve(args) => args.run(),
             Command::Replay(args) => args.run(),
+            Command::Health(args) => args.run(),
         }
     }
 }
@@ -99,6 +104,9 @@ pub enum CliError {
     },
     #[error("{0}")]
     Usage(String),
+    /// `handover health`: exit code 1, as container health checks expect.
+    #[error("unhealthy: {0}")]
+    Unhealthy(String),
     #[error("server: {source}")]
     Server {
         #[source]
@@ -134,6 +142,7 @@ impl CliError {
             | CliError::Write { .. }
             | CliError::Output { .. }
             | CliError::Server { .. }
+            | CliError::Unhealthy(_)
             | CliError::Load(_)
             | CliError::Invalid(_) => 1,
         }

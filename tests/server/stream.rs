@@ -370,3 +370,50 @@ async fn the_replay_client_prints_the_nomination_with_latencies() {
     assert!(stdout.contains("latency p50"), "{stdout}");
     server.stop().await;
 }
+
+/// `examples/stream.py` (needs `pip install websockets`, which `.ci/run` does) runs against a
+/// real server and reports the nomination.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_python_example_streams_a_trajectory() {
+    let dir = demo_dir();
+    let server = TestServer::start(dir.path()).await;
+    let output = tokio::process::Command::new("python3")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/stream.py"))
+        .args(["--url", &server.base.replace("http://", "ws://")])
+        .args(["--model", "demo", "--condition", "1"])
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/train.json"))
+        .output()
+        .await
+        .expect("python3 runs");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(stdout.contains("'type': 'session'"), "{stdout}");
+    assert!(stdout.contains("nominated b-u"), "{stdout}");
+    assert!(stdout.contains("prediction"), "{stdout}");
+    assert!(stdout.contains("true condition: b-u"), "{stdout}");
+    server.stop().await;
+}
+
+/// `handover health`, the container health check: 0 against a live server, 1 once it stopped.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_health_command_tells_a_live_server_from_a_stopped_one() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let server = TestServer::start(dir.path()).await;
+    let addr = server.base.trim_start_matches("http://").to_string();
+    let health = |addr: String| async move {
+        tokio::process::Command::new(env!("CARGO_BIN_EXE_handover"))
+            .args(["health", "--addr", &addr])
+            .output()
+            .await
+            .expect("run health")
+            .status
+            .code()
+    };
+    assert_eq!(health(addr.clone()).await, Some(0));
+    server.stop().await;
+    assert_eq!(health(addr).await, Some(1));
+}

@@ -429,8 +429,8 @@ mod tests {
             )
             .await;
         }
-        let out = sent.lock().expect("lock").clone();
-        out
+        let guard = sent.lock().expect("lock");
+        guard.clone()
     }
 
     fn texts(out: &[Outbound]) -> Vec<serde_json::Value> {

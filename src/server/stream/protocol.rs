@@ -225,7 +225,7 @@ mod tests {
     #[test]
     fn frames_are_told_apart() {
         let s = r#"{"t": 0.5, "position": [0, 0, 1], "orientation": [1, 0, 0, 0]}"#;
-        assert!(matches!(parse(s), Ok(ClientMessage::Sample(x)) if x.t == 0.5));
+        assert!(matches!(parse(s), Ok(ClientMessage::Sample(x)) if (x.t - 0.5).abs() < 1e-12));
         let s =
             r#"{"type": "sample", "t": 0.5, "position": [0, 0, 1], "orientation": [1, 0, 0, 0]}"#;
         assert!(matches!(parse(s), Ok(ClientMessage::Sample(_))));
