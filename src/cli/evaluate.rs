@@ -66,16 +66,24 @@ impl Args {
                 // Unknown labels are an error before the (long) fit, not after.
                 let known: Vec<String> = train.conditions.iter().map(|c| c.label.clone()).collect();
                 test_indices(&known, &test)?;
-                let model = Model::fit(&train, &train.name, options, &|_| {})?;
+                let bar = super::output::progress_bar(1000, "fitting");
+                let model = Model::fit(
+                    &train,
+                    &train.name,
+                    options,
+                    &super::output::fit_progress(&bar),
+                )?;
+                bar.finish_and_clear();
                 evaluate(&model, &test, model.options.decision)?
             }
             (None, Some(train), None) => {
                 let set = load(train)?;
-                cross_validate(&set, &options, self.folds, self.seed, &|fold, folds| {
-                    if !self.json {
-                        eprintln!("fold {}/{folds}", fold + 1);
-                    }
-                })?
+                let bar = super::output::progress_bar(self.folds as u64, "cross-validating");
+                let report = cross_validate(&set, &options, self.folds, self.seed, &|fold, _| {
+                    bar.set_position(fold as u64);
+                })?;
+                bar.finish_and_clear();
+                report
             }
             _ => {
                 return Err(CliError::Usage(

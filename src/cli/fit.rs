@@ -32,7 +32,9 @@ impl Args {
             set.dedup_repeated();
         }
         let name = self.name.clone().unwrap_or_else(|| set.name.clone());
-        let model = Model::fit(&set, &name, options, &|_| {})?;
+        let bar = super::output::progress_bar(1000, "fitting");
+        let model = Model::fit(&set, &name, options, &super::output::fit_progress(&bar))?;
+        bar.finish_and_clear();
         let mut bytes = serde_json::to_vec(&model).map_err(|e| CliError::Write {
             path: self.out.clone(),
             source: e.into(),

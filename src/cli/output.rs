@@ -37,6 +37,26 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     result
 }
 
+/// A progress bar on standard error, drawn only when it is a terminal (indicatif hides it
+/// otherwise), for work measured in `len` units.
+pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    let style = indicatif::ProgressStyle::with_template(
+        "{msg} [{bar:30}] {percent:>3}% {elapsed_precise} (eta {eta})",
+    )
+    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+    .progress_chars("=> ");
+    bar.set_style(style);
+    bar.set_message(what.to_string());
+    bar
+}
+
+/// A progress callback for [`crate::model::Model::fit`] (fraction 0 to 1) drawing on `bar`
+/// (1000 units).
+pub fn fit_progress(bar: &indicatif::ProgressBar) -> impl Fn(f64) + Sync + '_ {
+    move |p: f64| bar.set_position((p.clamp(0.0, 1.0) * 1000.0) as u64)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -16,7 +16,7 @@ use crate::dataset::{SampleDoc, load_training_set};
 
 #[derive(Debug, Parser)]
 pub struct Args {
-    /// Base URL of the server (http:// or ws://).
+    /// Base URL of the server (http://, ws://, or just host:port).
     #[arg(long, default_value = "http://127.0.0.1:8080")]
     pub url: String,
     /// Id of a ready model.
@@ -98,7 +98,13 @@ impl Args {
                 base.strip_prefix("https://")
                     .map(|rest| format!("wss://{rest}"))
             })
-            .unwrap_or_else(|| base.to_string());
+            .unwrap_or_else(|| {
+                if base.contains("://") {
+                    base.to_string()
+                } else {
+                    format!("ws://{base}")
+                }
+            });
         format!("{base}/v1/models/{}/stream", self.model)
     }
 

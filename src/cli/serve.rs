@@ -50,6 +50,10 @@ pub struct Args {
     /// session is closed (code 4429).
     #[arg(long, env = "HANDOVER_MAX_MESSAGES_PER_S", default_value_t = Config::DEFAULT_MAX_MESSAGES_PER_S)]
     pub max_messages_per_s: u32,
+    /// Streaming-session rollouts computed at once over all sessions; a refresh that finds
+    /// none free is skipped until one is (keeps the per-sample replies fast under load).
+    #[arg(long, env = "HANDOVER_ROLLOUT_SLOTS", default_value_t = Config::DEFAULT_ROLLOUT_SLOTS)]
+    pub rollout_slots: usize,
     /// Log filter (tracing's EnvFilter syntax), e.g. `info` or `handover=debug`.
     #[arg(long, env = "HANDOVER_LOG", default_value = "info")]
     pub log: String,
@@ -88,6 +92,7 @@ impl Args {
             session_idle_timeout: Duration::from_secs_f64(self.session_idle_timeout_s),
             prediction_refresh_steps: self.prediction_refresh_steps,
             max_messages_per_s: self.max_messages_per_s,
+            rollout_slots: self.rollout_slots.max(1),
             ..Config::default()
         })
     }
@@ -120,6 +125,7 @@ impl Args {
                 session_idle_timeout_s = config.session_idle_timeout.as_secs_f64(),
                 prediction_refresh_steps = config.prediction_refresh_steps,
                 max_messages_per_s = config.max_messages_per_s,
+                rollout_slots = config.rollout_slots,
                 "configuration"
             );
             let server = Server::bind(config)

@@ -63,6 +63,9 @@ pub struct Config {
     pub prediction_refresh_steps: usize,
     /// Messages per second one session may send, 0 for no limit (`HANDOVER_MAX_MESSAGES_PER_S`).
     pub max_messages_per_s: u32,
+    /// Session rollouts computed at once over all sessions; refreshes beyond it are skipped
+    /// until a slot frees (`HANDOVER_ROLLOUT_SLOTS`).
+    pub rollout_slots: usize,
     /// Size limits of uploaded training sets.
     pub limits: Limits,
 }
@@ -79,6 +82,7 @@ impl Config {
     pub const DEFAULT_SESSION_IDLE_TIMEOUT_S: f64 = 30.0;
     pub const DEFAULT_PREDICTION_REFRESH_STEPS: usize = 24;
     pub const DEFAULT_MAX_MESSAGES_PER_S: u32 = 1000;
+    pub const DEFAULT_ROLLOUT_SLOTS: usize = 1;
 }
 
 impl Default for Config {
@@ -96,6 +100,7 @@ impl Default for Config {
             session_idle_timeout: Duration::from_secs_f64(Self::DEFAULT_SESSION_IDLE_TIMEOUT_S),
             prediction_refresh_steps: Self::DEFAULT_PREDICTION_REFRESH_STEPS,
             max_messages_per_s: Self::DEFAULT_MAX_MESSAGES_PER_S,
+            rollout_slots: Self::DEFAULT_ROLLOUT_SLOTS,
             limits: Limits::default(),
         }
     }
@@ -111,6 +116,8 @@ pub struct AppState {
     pub compute: Semaphore,
     /// Permits for streaming sessions.
     pub sessions: Arc<Semaphore>,
+    /// Permits for session rollouts (`Config::rollout_slots`).
+    pub rollouts: Arc<Semaphore>,
     /// Turns true at shutdown; open sessions close with 1001.
     pub shutdown: tokio::sync::watch::Sender<bool>,
 }
@@ -144,6 +151,7 @@ impl Server {
         let listener = TcpListener::bind(config.addr).await?;
         let compute = Semaphore::new(config.compute_slots.max(1));
         let sessions = Arc::new(Semaphore::new(config.max_sessions));
+        let rollouts = Arc::new(Semaphore::new(config.rollout_slots.max(1)));
         let (shutdown, _) = tokio::sync::watch::channel(false);
         Ok(Self {
             state: Arc::new(AppState {
@@ -153,6 +161,7 @@ impl Server {
                 metrics,
                 compute,
                 sessions,
+                rollouts,
                 shutdown,
             }),
             listener,

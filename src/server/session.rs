@@ -17,7 +17,7 @@ use crate::predict::{PredictedPose, RolloutScratch, StdStride, rollout_into};
 
 /// Variances along a served rollout are computed every this many steps (each costs
 /// `O(n^2)` per output; the means in between cost `O(n)`).
-pub const PREDICTION_STD_STRIDE: usize = 25;
+pub const PREDICTION_STD_STRIDE: usize = 50;
 
 /// A pose with its time.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

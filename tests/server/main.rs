@@ -4,6 +4,7 @@
 
 mod contract;
 mod errors;
+mod readme;
 mod registry;
 mod stream;
 mod support;

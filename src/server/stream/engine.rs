@@ -57,6 +57,10 @@ pub struct SessionOptions {
     pub refresh_steps: usize,
     /// Most messages per second (0: unlimited), averaged over one second windows.
     pub max_messages_per_s: u32,
+    /// Rollouts running at once across all sessions. A refresh that finds no permit is
+    /// skipped and tried again at the next sample, so rollouts can never take the cores the
+    /// per-sample replies need.
+    pub rollouts: Arc<tokio::sync::Semaphore>,
 }
 
 struct Loop<'a, O> {
@@ -166,11 +170,15 @@ where
         if !due {
             return;
         }
+        let Ok(permit) = self.options.rollouts.clone().try_acquire_owned() else {
+            return;
+        };
         let Some(job) = self.session.prediction_job() else {
             return;
         };
         self.last_rollout = Some(step);
         let handle = tokio::task::spawn_blocking(move || {
+            let _permit = permit;
             let mut doc = serde_json::to_value(job.run()).ok()?;
             doc.as_object_mut()?
                 .insert("type".into(), serde_json::Value::from("prediction"));
@@ -389,6 +397,7 @@ mod tests {
             idle_timeout: Duration::from_secs(5),
             refresh_steps: 10,
             max_messages_per_s: 0,
+            rollouts: Arc::new(tokio::sync::Semaphore::new(1)),
         }
     }
 

@@ -64,6 +64,7 @@ pub async fn handler(
         idle_timeout: state.config.session_idle_timeout,
         refresh_steps: state.config.prediction_refresh_steps,
         max_messages_per_s: state.config.max_messages_per_s,
+        rollouts: state.rollouts.clone(),
     };
     let state: Arc<AppState> = state.0.clone();
     Ok(upgrade
