@@ -125,6 +125,8 @@ paths:
         requests by method, route template and status, request time, fit queue and fit
         outcomes, models by status, samples classified.
       responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '200':
           description: The metrics.
           headers:
@@ -181,6 +183,8 @@ paths:
             schema:
               $ref: '#/components/schemas/TrainingSetCsv'
       responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '201':
           description: Stored.
           headers:
@@ -209,6 +213,8 @@ paths:
       operationId: listTrainingSets
       summary: List training sets
       responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '200':
           description: Every stored training set, by id.
           headers:
@@ -231,6 +237,8 @@ paths:
       operationId: getTrainingSet
       summary: Get a training set
       responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '200':
           description: The training set's summary.
           headers:
@@ -252,6 +260,8 @@ paths:
       summary: Delete a training set
       description: Models fitted from it are kept.
       responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '204':
           description: Deleted.
           headers:
@@ -280,6 +290,8 @@ paths:
             schema:
               $ref: '#/components/schemas/CreateModel'
       responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '202':
           description: Fit queued.
           headers:
@@ -315,6 +327,8 @@ paths:
       operationId: listModels
       summary: List models
       responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '200':
           description: Every model, in any status, by id.
           headers:
@@ -347,6 +361,8 @@ paths:
             schema:
               $ref: '#/components/schemas/ModelFile'
       responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '201':
           description: Imported.
           headers:
@@ -380,6 +396,8 @@ paths:
       summary: Get a model
       description: The model resource in any status; poll it while a fit is `queued` or `fitting`.
       responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '200':
           description: The model.
           headers:
@@ -401,6 +419,8 @@ paths:
       summary: Delete a model
       description: A running fit's result is discarded.
       responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '204':
           description: Deleted.
           headers:
@@ -422,6 +442,8 @@ paths:
       summary: Export a ready model
       description: The model file as stored, for `POST /v1/models/import` elsewhere.
       responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '200':
           description: The model file.
           headers:
@@ -475,6 +497,8 @@ paths:
             schema:
               $ref: '#/components/schemas/TrainingSetCsv'
       responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '200':
           description: The evaluation report.
           headers:
@@ -520,6 +544,8 @@ paths:
             schema:
               $ref: '#/components/schemas/PredictRequest'
       responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '200':
           description: State, events and prediction.
           headers:
@@ -605,6 +631,8 @@ paths:
         - $ref: '#/components/parameters/Window'
         - $ref: '#/components/parameters/Sharpness'
       responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
         '101':
           description: Switching to the WebSocket protocol; the session begins with a `session` message.
         '400':
@@ -635,7 +663,20 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
 
+security:
+  - {}
+  - bearerAuth: []
+
 components:
+  securitySchemes:
+    bearerAuth:
+      type: http
+      scheme: bearer
+      description: >
+        Optional. With `HANDOVER_API_TOKEN` (or `HANDOVER_API_TOKEN_FILE`) set, mutating requests
+        need `Authorization: Bearer TOKEN`; with `HANDOVER_AUTH_READS`, reads and streams too
+        (`/healthz`, `/readyz` and `/openapi.yaml` stay open). The stream route also accepts
+        `?access_token=TOKEN` for clients that cannot set headers.
   parameters:
     TrainingSetId:
       name: id
@@ -737,6 +778,20 @@ components:
         type: string
 
   responses:
+    Unauthorized:
+      description: >
+        Authentication is configured and the request carries no valid `Authorization: Bearer`
+        token (`unauthorized`). Mutating requests need one whenever tokens are configured;
+        reads and streams only with `HANDOVER_AUTH_READS`.
+      headers:
+        WWW-Authenticate:
+          description: '`Bearer realm="handover"`.'
+          schema:
+            type: string
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
     BadRequest:
       description: >
         The request could not be read: malformed JSON or JSON of the wrong shape
@@ -846,6 +901,7 @@ components:
         | `too-large` | 413 | the body exceeds the body limit |
         | `timeout` | 408 | the request took longer than the request timeout |
         | `fit-queue-full` | 429 | the fit queue is full |
+        | `unauthorized` | 401 | no valid bearer token where one is required |
         | `websocket-required` | 426 | a plain request to the WebSocket route |
         | `too-many-sessions` | 503 | the server holds its limit of streaming sessions |
         | `internal` | 500 | an internal error |
@@ -864,6 +920,7 @@ components:
             - urn:handover:problem:body
             - urn:handover:problem:unsupported-media-type
             - urn:handover:problem:not-found
+            - urn:handover:problem:unauthorized
             - urn:handover:problem:websocket-required
             - urn:handover:problem:too-many-sessions
             - urn:handover:problem:no-route

@@ -163,3 +163,15 @@ fn bad_thresholds_are_refused_with_the_parameter_named() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("theta_nom"), "{stderr}");
 }
+
+#[test]
+fn serve_refuses_weak_tokens_and_auth_reads_without_tokens() {
+    let out = handover(&["serve", "--addr", "127.0.0.1:0", "--api-token", "short"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("shorter than 16 characters"), "{err}");
+    assert!(!err.contains("short\""), "the token is not echoed: {err}");
+    let out = handover(&["serve", "--addr", "127.0.0.1:0", "--auth-reads"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--auth-reads needs"));
+}

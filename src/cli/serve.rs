@@ -54,6 +54,18 @@ pub struct Args {
     /// none free is skipped until one is (keeps the per-sample replies fast under load).
     #[arg(long, env = "HANDOVER_ROLLOUT_SLOTS", default_value_t = Config::DEFAULT_ROLLOUT_SLOTS)]
     pub rollout_slots: usize,
+    /// Bearer token required for mutating requests (and, with --auth-reads, for reads and
+    /// streams). At least 16 characters. Never logged.
+    #[arg(long, env = "HANDOVER_API_TOKEN", hide_env_values = true)]
+    pub api_token: Option<String>,
+    /// File of bearer tokens, one per line (blank lines and `#` comments ignored); adds to
+    /// --api-token.
+    #[arg(long, env = "HANDOVER_API_TOKEN_FILE")]
+    pub api_token_file: Option<PathBuf>,
+    /// With tokens configured, require one for reads and streams too (health, readiness and
+    /// /openapi.yaml stay open).
+    #[arg(long, env = "HANDOVER_AUTH_READS")]
+    pub auth_reads: bool,
     /// Log filter (tracing's EnvFilter syntax), e.g. `info` or `handover=debug`.
     #[arg(long, env = "HANDOVER_LOG", default_value = "info")]
     pub log: String,
@@ -79,6 +91,31 @@ impl Args {
                     .into(),
             ));
         }
+        let mut api_tokens: Vec<String> = self.api_token.iter().cloned().collect();
+        if let Some(path) = &self.api_token_file {
+            api_tokens.extend(
+                crate::server::auth::read_token_file(path).map_err(|source| CliError::Read {
+                    path: path.clone(),
+                    source,
+                })?,
+            );
+        }
+        if let Some(short) = api_tokens
+            .iter()
+            .position(|t| t.len() < crate::server::auth::MIN_TOKEN_LEN)
+        {
+            return Err(CliError::Usage(format!(
+                "API token {} of {} is shorter than {} characters",
+                short + 1,
+                api_tokens.len(),
+                crate::server::auth::MIN_TOKEN_LEN
+            )));
+        }
+        if self.auth_reads && api_tokens.is_empty() {
+            return Err(CliError::Usage(
+                "--auth-reads needs --api-token or --api-token-file".into(),
+            ));
+        }
         Ok(Config {
             addr: self.addr,
             models_dir: self.models_dir.clone(),
@@ -93,6 +130,8 @@ impl Args {
             prediction_refresh_steps: self.prediction_refresh_steps,
             max_messages_per_s: self.max_messages_per_s,
             rollout_slots: self.rollout_slots.max(1),
+            api_tokens,
+            auth_reads: self.auth_reads,
             ..Config::default()
         })
     }
@@ -126,6 +165,8 @@ impl Args {
                 prediction_refresh_steps = config.prediction_refresh_steps,
                 max_messages_per_s = config.max_messages_per_s,
                 rollout_slots = config.rollout_slots,
+                api_tokens = config.api_tokens.len(),
+                auth_reads = config.auth_reads,
                 "configuration"
             );
             let server = Server::bind(config)

@@ -6,12 +6,14 @@
 //! - [`session`]: one classified stream on a model (predict requests, streaming sessions).
 //! - [`stream`]: WebSocket sessions: protocol, session loop, upgrade handler.
 //! - [`routes`]: the route table and handlers, one file per resource.
+//! - [`auth`]: optional bearer tokens.
 //! - [`problem`]: RFC 9457 error bodies.
 //! - [`metrics`]: Prometheus counters.
 //!
 //! CPU-heavy request work (evaluation, prediction) runs on the blocking pool, at most
 //! [`Config::compute_slots`] at a time; fits run on their own threads.
 
+pub mod auth;
 pub mod fits;
 pub mod metrics;
 pub mod problem;
@@ -66,6 +68,10 @@ pub struct Config {
     /// Session rollouts computed at once over all sessions; refreshes beyond it are skipped
     /// until a slot frees (`HANDOVER_ROLLOUT_SLOTS`).
     pub rollout_slots: usize,
+    /// Bearer tokens; empty: no authentication (`HANDOVER_API_TOKEN`, `HANDOVER_API_TOKEN_FILE`).
+    pub api_tokens: Vec<String>,
+    /// With tokens: require one for reads and streams too (`HANDOVER_AUTH_READS`).
+    pub auth_reads: bool,
     /// Size limits of uploaded training sets.
     pub limits: Limits,
 }
@@ -101,6 +107,8 @@ impl Default for Config {
             prediction_refresh_steps: Self::DEFAULT_PREDICTION_REFRESH_STEPS,
             max_messages_per_s: Self::DEFAULT_MAX_MESSAGES_PER_S,
             rollout_slots: Self::DEFAULT_ROLLOUT_SLOTS,
+            api_tokens: Vec::new(),
+            auth_reads: false,
             limits: Limits::default(),
         }
     }
@@ -118,6 +126,7 @@ pub struct AppState {
     pub sessions: Arc<Semaphore>,
     /// Permits for session rollouts (`Config::rollout_slots`).
     pub rollouts: Arc<Semaphore>,
+    pub auth: auth::Auth,
     /// Turns true at shutdown; open sessions close with 1001.
     pub shutdown: tokio::sync::watch::Sender<bool>,
 }
@@ -153,6 +162,7 @@ impl Server {
         let sessions = Arc::new(Semaphore::new(config.max_sessions));
         let rollouts = Arc::new(Semaphore::new(config.rollout_slots.max(1)));
         let (shutdown, _) = tokio::sync::watch::channel(false);
+        let auth = auth::Auth::new(&config.api_tokens, config.auth_reads);
         Ok(Self {
             state: Arc::new(AppState {
                 config,
@@ -162,6 +172,7 @@ impl Server {
                 compute,
                 sessions,
                 rollouts,
+                auth,
                 shutdown,
             }),
             listener,

@@ -2,6 +2,7 @@
 //! temporary models directory. Every response is checked against `openapi.yaml`
 //! ([`support::Spec::check`]).
 
+mod auth;
 mod contract;
 mod errors;
 mod readme;

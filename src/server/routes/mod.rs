@@ -125,6 +125,10 @@ pub fn router(state: Arc<AppState>) -> Router {
         .layer(CatchPanicLayer::custom(|_| {
             Problem::internal("internal error while handling the request").into_response()
         }))
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            crate::server::auth::require,
+        ))
         .layer(middleware::map_response(problem_fallback))
         .layer(middleware::from_fn_with_state(state.clone(), track))
         .layer(PropagateRequestIdLayer::x_request_id())
