@@ -616,7 +616,7 @@ paths:
 
         **Close codes**: 1000 normal; 1001 server shutting down; 1003 a binary frame; 1009 a
         message over 1 MiB; 1011 internal error; 4408 no message for the idle timeout
-        (`HANDOVER_SESSION_IDLE_TIMEOUT_S`, default 30 s); 4429 more messages per second than
+        (`HANDOVER_SESSION_IDLE_TIMEOUT_S`, default 30 s); 4429 more samples (a batch counts its samples) or other messages per second than
         `HANDOVER_MAX_MESSAGES_PER_S` (default 1000).
 
         **Backpressure**: the session reads the next message only after its replies to the

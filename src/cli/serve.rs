@@ -46,7 +46,8 @@ pub struct Args {
     /// Samples between prediction refreshes of a streaming session after nomination.
     #[arg(long, env = "HANDOVER_PREDICTION_REFRESH_STEPS", default_value_t = Config::DEFAULT_PREDICTION_REFRESH_STEPS)]
     pub prediction_refresh_steps: usize,
-    /// Messages per second one streaming session may send (0: no limit); beyond it the
+    /// Samples (a batch counts its samples) or other messages per second one streaming
+    /// session may send (0: no limit); beyond it the
     /// session is closed (code 4429).
     #[arg(long, env = "HANDOVER_MAX_MESSAGES_PER_S", default_value_t = Config::DEFAULT_MAX_MESSAGES_PER_S)]
     pub max_messages_per_s: u32,

@@ -63,7 +63,8 @@ pub struct Config {
     pub session_idle_timeout: Duration,
     /// Samples between prediction refreshes of a session (`HANDOVER_PREDICTION_REFRESH_STEPS`).
     pub prediction_refresh_steps: usize,
-    /// Messages per second one session may send, 0 for no limit (`HANDOVER_MAX_MESSAGES_PER_S`).
+    /// Samples or other messages per second one session may send, 0 for no limit
+    /// (`HANDOVER_MAX_MESSAGES_PER_S`).
     pub max_messages_per_s: u32,
     /// Session rollouts computed at once over all sessions; refreshes beyond it are skipped
     /// until a slot frees (`HANDOVER_ROLLOUT_SLOTS`).

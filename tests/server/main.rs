@@ -4,6 +4,7 @@
 
 mod auth;
 mod contract;
+mod crash;
 mod errors;
 mod readme;
 mod registry;

@@ -145,3 +145,39 @@ async fn the_demo_model_in_the_repository_is_ready_to_stream() {
     );
     server.stop().await;
 }
+
+/// The one crash window of a fit's end: the model file written (atomically) but the record
+/// still saying `fitting`. The restart finds the complete file and serves the model.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fit_whose_record_update_was_lost_is_ready_after_restart() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let server = TestServer::start(dir.path()).await;
+    let set = server.upload(&small_set(11, 2, 3)).await;
+    let model = server.fit(&set, quick_options()).await;
+    let id = model["id"].as_str().expect("id").to_string();
+    server.stop().await;
+    let record_path = dir.path().join(format!("{id}.record.json"));
+    let mut record: serde_json::Value =
+        serde_json::from_slice(&fs::read(&record_path).expect("record")).expect("json");
+    record["status"] = json!("fitting");
+    fs::write(&record_path, serde_json::to_vec(&record).expect("encode")).expect("write");
+    // And a fit killed before its file was written.
+    let mut lost = record.clone();
+    lost["id"] = json!("m-lost");
+    fs::write(
+        dir.path().join("m-lost.record.json"),
+        serde_json::to_vec(&lost).expect("encode"),
+    )
+    .expect("write");
+
+    let server = TestServer::start(dir.path()).await;
+    assert_eq!(
+        server.get(&format!("/v1/models/{id}")).await.json()["status"],
+        "ready"
+    );
+    assert_eq!(
+        server.get("/v1/models/m-lost").await.json()["status"],
+        "interrupted"
+    );
+    server.stop().await;
+}

@@ -11,7 +11,8 @@
 //!
 //! Every write is atomic ([`files::write_atomic`]). Start-up loads every valid file and lists
 //! the others in [`Registry::skipped`] without touching them; a fit that was queued or running
-//! when the server stopped is marked `interrupted`.
+//! when the server stopped is marked `interrupted`, unless its (atomically written) model file
+//! is complete, in which case only the record update was lost and the model is ready.
 
 pub mod files;
 
@@ -572,8 +573,19 @@ fn load_models(
                 }
             },
             Status::Queued | Status::Fitting => {
-                record.status = Status::Interrupted;
-                record.error = Some("the server stopped before the fit finished".into());
+                // A complete model file means the fit finished and only its record update was
+                // lost (the file is written first, atomically): it is ready.
+                match model_files.get(id).map(|p| read_model(p)) {
+                    Some(Ok(model)) => {
+                        ready = Some(Arc::new(ReadyModel::new(model)));
+                        record.status = Status::Ready;
+                        record.error = None;
+                    }
+                    _ => {
+                        record.status = Status::Interrupted;
+                        record.error = Some("the server stopped before the fit finished".into());
+                    }
+                }
                 record.updated_at = now();
                 let bytes = serde_json::to_vec_pretty(&record).map_err(io::Error::other)?;
                 write_atomic(path, &bytes)?;

@@ -55,7 +55,8 @@ pub struct SessionOptions {
     /// A new rollout is started this many samples after the previous one started (when it
     /// has finished); the first right at nomination.
     pub refresh_steps: usize,
-    /// Most messages per second (0: unlimited), averaged over one second windows.
+    /// Most samples (a batch counts its samples) or other messages per second, over
+    /// one-second windows (0: unlimited).
     pub max_messages_per_s: u32,
     /// Rollouts running at once across all sessions. A refresh that finds no permit is
     /// skipped and tried again at the next sample, so rollouts can never take the cores the
@@ -74,6 +75,8 @@ struct Loop<'a, O> {
     generation: u64,
     /// Step at which the last rollout started.
     last_rollout: Option<usize>,
+    /// Start of the current one-second rate window and the samples and messages in it.
+    window: (Instant, u64),
 }
 
 /// Why the loop ended from inside.
@@ -187,8 +190,33 @@ where
         self.pending = Some((self.generation, handle));
     }
 
+    /// Counts `cost` (samples of a batch, else 1) against the per-second limit; closes the
+    /// session with 4429 past it.
+    async fn rate(&mut self, cost: u64) -> Result<(), Closed> {
+        let limit = u64::from(self.options.max_messages_per_s);
+        if limit == 0 {
+            return Ok(());
+        }
+        if self.window.0.elapsed() >= Duration::from_secs(1) {
+            self.window = (Instant::now(), 0);
+        }
+        self.window.1 += cost;
+        if self.window.1 > limit {
+            let reason = format!("more than {limit} samples or messages per second");
+            self.close(close::RATE_LIMITED, &reason).await;
+            return Err(Closed);
+        }
+        Ok(())
+    }
+
     async fn message(&mut self, text: &str) -> Result<(), Closed> {
-        match parse(text) {
+        let parsed = parse(text);
+        let cost = match &parsed {
+            Ok(ClientMessage::Batch(samples)) => samples.len().max(1) as u64,
+            _ => 1,
+        };
+        self.rate(cost).await?;
+        match parsed {
             Ok(ClientMessage::Sample(s)) => self.sample(&s).await,
             Ok(ClientMessage::Batch(samples)) => {
                 for s in &samples {
@@ -267,6 +295,7 @@ pub async fn run<I, O>(
         pending: None,
         generation: 0,
         last_rollout: None,
+        window: (Instant::now(), 0),
     };
     let hello = Hello {
         kind: "session",
@@ -281,8 +310,6 @@ pub async fn run<I, O>(
     if lp.send(&hello).await.is_err() {
         return;
     }
-    let mut window_start = Instant::now();
-    let mut window_count = 0u32;
     let mut deadline = Instant::now() + options.idle_timeout;
     loop {
         let pending = async {
@@ -321,18 +348,6 @@ pub async fn run<I, O>(
                     Ok(Some(frame)) => frame,
                 };
                 deadline = Instant::now() + options.idle_timeout;
-                if options.max_messages_per_s > 0 {
-                    if window_start.elapsed() >= Duration::from_secs(1) {
-                        window_start = Instant::now();
-                        window_count = 0;
-                    }
-                    window_count += 1;
-                    if window_count > options.max_messages_per_s {
-                        let reason = format!("more than {} messages per second", options.max_messages_per_s);
-                        lp.close(close::RATE_LIMITED, &reason).await;
-                        break;
-                    }
-                }
                 match frame {
                     Inbound::Text(text) => {
                         if lp.message(&text).await.is_err() {
@@ -534,12 +549,24 @@ mod tests {
             max_messages_per_s: 25,
             ..options(&model)
         };
-        let out = session(model.clone(), limited, frames, true, rx).await;
+        let out = session(model.clone(), limited.clone(), frames, true, rx).await;
         let answered = texts(&out)
             .iter()
             .filter(|m| m["type"] == "probabilities")
             .count();
         assert_eq!(answered, 25);
+        assert!(matches!(
+            out.last(),
+            Some(Outbound::Close {
+                code: close::RATE_LIMITED,
+                ..
+            })
+        ));
+
+        // A batch counts its samples: one message of 30 is over a limit of 25.
+        let (_tx, rx) = watch::channel(false);
+        let batch = serde_json::json!({ "samples": samples[..30] }).to_string();
+        let out = session(model.clone(), limited, vec![Inbound::Text(batch)], true, rx).await;
         assert!(matches!(
             out.last(),
             Some(Outbound::Close {
