@@ -156,7 +156,9 @@ paths:
           content:
             application/yaml:
               schema:
-                type: string
+                description: This document, as YAML.
+                type: object
+                required: [openapi, info, paths]
         '408':
           $ref: '#/components/responses/RequestTimeout'
         '500':

@@ -6,6 +6,7 @@ mod auth;
 mod contract;
 mod crash;
 mod errors;
+mod flood;
 mod readme;
 mod registry;
 mod stream;
