@@ -7,6 +7,7 @@ use std::time::Duration;
 use clap::Parser;
 
 use super::CliError;
+use crate::dataset::Limits;
 use crate::server::{Config, Server, shutdown_signal};
 
 /// Every setting is a flag and an environment variable; flags win.
@@ -55,6 +56,18 @@ pub struct Args {
     /// none free is skipped until one is (keeps the per-sample replies fast under load).
     #[arg(long, env = "HANDOVER_ROLLOUT_SLOTS", default_value_t = Config::DEFAULT_ROLLOUT_SLOTS)]
     pub rollout_slots: usize,
+    /// Most conditions in an uploaded training set (more: 422).
+    #[arg(long, env = "HANDOVER_MAX_CONDITIONS", default_value_t = Limits::DEFAULT_MAX_CONDITIONS)]
+    pub max_conditions: usize,
+    /// Most trajectories in one condition of an uploaded set (more: 422).
+    #[arg(long, env = "HANDOVER_MAX_TRAJECTORIES_PER_CONDITION", default_value_t = Limits::DEFAULT_MAX_TRAJECTORIES_PER_CONDITION)]
+    pub max_trajectories_per_condition: usize,
+    /// Most samples in one trajectory of an uploaded set (more: 422).
+    #[arg(long, env = "HANDOVER_MAX_SAMPLES_PER_TRAJECTORY", default_value_t = Limits::DEFAULT_MAX_SAMPLES_PER_TRAJECTORY)]
+    pub max_samples_per_trajectory: usize,
+    /// Most samples in a whole uploaded set (more: 422).
+    #[arg(long, env = "HANDOVER_MAX_TOTAL_SAMPLES", default_value_t = Limits::DEFAULT_MAX_TOTAL_SAMPLES)]
+    pub max_total_samples: usize,
     /// Bearer token required for mutating requests (and, with --auth-reads, for reads and
     /// streams). At least 16 characters. Never logged.
     #[arg(long, env = "HANDOVER_API_TOKEN", hide_env_values = true)]
@@ -133,6 +146,13 @@ impl Args {
             rollout_slots: self.rollout_slots.max(1),
             api_tokens,
             auth_reads: self.auth_reads,
+            limits: Limits {
+                max_conditions: self.max_conditions,
+                max_trajectories_per_condition: self.max_trajectories_per_condition,
+                max_samples_per_trajectory: self.max_samples_per_trajectory,
+                max_total_samples: self.max_total_samples,
+                ..Limits::default()
+            },
             ..Config::default()
         })
     }
@@ -168,6 +188,7 @@ impl Args {
                 rollout_slots = config.rollout_slots,
                 api_tokens = config.api_tokens.len(),
                 auth_reads = config.auth_reads,
+                limits = ?config.limits,
                 "configuration"
             );
             let server = Server::bind(config)

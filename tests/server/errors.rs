@@ -366,3 +366,43 @@ async fn a_full_fit_queue_gets_429_and_stops_cleanly() {
     }
     restarted.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn upload_size_limits_are_configurable_and_named() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let server = TestServer::start_with(Config {
+        models_dir: dir.path().to_path_buf(),
+        limits: handover::dataset::Limits {
+            max_samples_per_trajectory: 100,
+            max_trajectories_per_condition: 2,
+            ..handover::dataset::Limits::default()
+        },
+        ..test_config()
+    })
+    .await;
+    let p = server
+        .post_json(
+            "/v1/training-sets",
+            &serde_json::to_value(small_set(1, 1, 3)).expect("doc"),
+        )
+        .await
+        .problem(422, "validation");
+    let details: Vec<&str> = p["errors"]
+        .as_array()
+        .expect("errors")
+        .iter()
+        .map(|e| e["detail"].as_str().expect("detail"))
+        .collect();
+    assert!(
+        details
+            .iter()
+            .any(|d| d.contains("more than the limit of 100")),
+        "{p}"
+    );
+    assert!(details.iter().any(|d| d.contains("limit of 2")), "{p}");
+    assert_eq!(
+        server.get("/v1/training-sets").await.json()["items"],
+        json!([])
+    );
+    server.stop().await;
+}
