@@ -153,7 +153,6 @@ impl Args {
                 max_total_samples: self.max_total_samples,
                 ..Limits::default()
             },
-            ..Config::default()
         })
     }
 
