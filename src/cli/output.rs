@@ -1,40 +1,17 @@
-//! Writing output files safely.
+//! Writing output files safely, and progress bars.
 
-use std::fs::{self, File};
-use std::io::{self, Write};
+use std::fs;
+use std::io;
 use std::path::Path;
 
-/// Writes `bytes` to `path` atomically: parent folders are created, the bytes go to a temporary
-/// file in the same folder, which is flushed to disk and then renamed over `path`. A reader sees
-/// the old file or the new one, never a part. The temporary file is removed on failure.
+/// Writes `bytes` to `path` atomically, creating parent folders: the registry's atomic write
+/// ([`crate::server::registry::files::write_atomic`]: temporary file, fsync, rename, fsync of
+/// the folder). A reader sees the old file or the new one, never a part.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
-    let file_name = path.file_name().ok_or_else(|| {
-        io::Error::new(
-            io::ErrorKind::InvalidInput,
-            format!("{} does not name a file", path.display()),
-        )
-    })?;
-    let dir = match path.parent() {
-        Some(dir) if !dir.as_os_str().is_empty() => dir,
-        _ => Path::new("."),
-    };
-    fs::create_dir_all(dir)?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}",
-        file_name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = File::create(&tmp)
-        .and_then(|mut file| {
-            file.write_all(bytes)?;
-            file.sync_all()
-        })
-        .and_then(|()| fs::rename(&tmp, path));
-    if result.is_err() {
-        // Best effort: the write already failed, and that error is the one to report.
-        let _ = fs::remove_file(&tmp);
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        fs::create_dir_all(dir)?;
     }
-    result
+    crate::server::registry::files::write_atomic(path, bytes)
 }
 
 /// A progress bar on standard error, drawn only when it is a terminal (indicatif hides it

@@ -106,6 +106,23 @@ impl Problem {
     }
 }
 
+impl From<axum::extract::rejection::QueryRejection> for Problem {
+    fn from(e: axum::extract::rejection::QueryRejection) -> Self {
+        Problem::new(StatusCode::BAD_REQUEST, "query", e.body_text())
+    }
+}
+
+impl Problem {
+    /// A decision parameter out of range, at `pointer_base` + its name (`?` for the query
+    /// string, `/decision/` for a body).
+    pub fn invalid_param(pointer_base: &str, e: crate::classify::InvalidParam) -> Self {
+        Problem::invalid_field(
+            format!("{pointer_base}{}", e.field),
+            format!("{} {}", e.value, e.reason),
+        )
+    }
+}
+
 impl From<ValidationErrors> for Problem {
     fn from(e: ValidationErrors) -> Self {
         let total = e.total();

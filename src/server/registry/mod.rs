@@ -21,7 +21,7 @@ use std::fs;
 use std::io;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard, RwLock};
+use std::sync::{Arc, Mutex, MutexGuard, RwLock, RwLockReadGuard, RwLockWriteGuard};
 
 use serde::{Deserialize, Serialize};
 
@@ -85,6 +85,30 @@ pub struct ModelRecord {
     pub error: Option<String>,
 }
 
+impl ModelRecord {
+    /// A record created now (or at `at`), without error.
+    pub fn new(
+        id: String,
+        name: String,
+        training_set: Option<String>,
+        status: Status,
+        at: String,
+        options: ModelOptions,
+    ) -> Self {
+        Self {
+            format_version: RECORD_VERSION,
+            id,
+            name,
+            training_set,
+            status,
+            created_at: at.clone(),
+            updated_at: at,
+            options,
+            error: None,
+        }
+    }
+}
+
 /// A ready model and its classifier, built once and shared by every request and session.
 #[derive(Debug)]
 pub struct ReadyModel {
@@ -137,7 +161,7 @@ impl ModelEntry {
     }
 
     pub fn ready(&self) -> Option<Arc<ReadyModel>> {
-        self.ready.read().unwrap_or_else(|e| e.into_inner()).clone()
+        read(&self.ready).clone()
     }
 
     pub fn progress(&self) -> f64 {
@@ -181,8 +205,17 @@ pub struct Registry {
     closing: AtomicBool,
 }
 
+// A panic while a lock was held leaves plain data behind; keep serving it.
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn read<T>(l: &RwLock<T>) -> RwLockReadGuard<'_, T> {
+    l.read().unwrap_or_else(|e| e.into_inner())
+}
+
+fn write<T>(l: &RwLock<T>) -> RwLockWriteGuard<'_, T> {
+    l.write().unwrap_or_else(|e| e.into_inner())
 }
 
 impl Registry {
@@ -237,20 +270,17 @@ impl Registry {
             summary: set.summary(),
             set,
         });
-        self.sets
-            .write()
-            .unwrap_or_else(|e| e.into_inner())
-            .insert(id, stored.clone());
+        write(&self.sets).insert(id, stored.clone());
         Ok(stored)
     }
 
     pub fn training_sets(&self) -> Vec<Arc<StoredSet>> {
-        let sets = self.sets.read().unwrap_or_else(|e| e.into_inner());
+        let sets = read(&self.sets);
         sets.values().cloned().collect()
     }
 
     pub fn training_set(&self, id: &str) -> Option<Arc<StoredSet>> {
-        let sets = self.sets.read().unwrap_or_else(|e| e.into_inner());
+        let sets = read(&self.sets);
         sets.get(id).cloned()
     }
 
@@ -259,7 +289,7 @@ impl Registry {
         if !valid_id(id) {
             return Ok(false);
         }
-        let mut sets = self.sets.write().unwrap_or_else(|e| e.into_inner());
+        let mut sets = write(&self.sets);
         if !sets.contains_key(id) {
             return Ok(false);
         }
@@ -276,42 +306,31 @@ impl Registry {
         options: ModelOptions,
     ) -> io::Result<Arc<ModelEntry>> {
         let id = files::new_id("m-");
-        let at = now();
-        let record = ModelRecord {
-            format_version: RECORD_VERSION,
-            id: id.clone(),
+        let record = ModelRecord::new(
+            id.clone(),
             name,
-            training_set: Some(training_set.to_string()),
-            status: Status::Queued,
-            created_at: at.clone(),
-            updated_at: at,
+            Some(training_set.to_string()),
+            Status::Queued,
+            now(),
             options,
-            error: None,
-        };
+        );
         self.write_record(&record)?;
         let entry = Arc::new(ModelEntry::new(record, None));
-        self.models
-            .write()
-            .unwrap_or_else(|e| e.into_inner())
-            .insert(id, entry.clone());
+        write(&self.models).insert(id, entry.clone());
         Ok(entry)
     }
 
     /// Stores a model file from elsewhere under a new id, ready at once.
     pub fn import_model(&self, model: Model, name: Option<String>) -> io::Result<Arc<ModelEntry>> {
         let id = files::new_id("m-");
-        let at = now();
-        let record = ModelRecord {
-            format_version: RECORD_VERSION,
-            id: id.clone(),
-            name: name.unwrap_or_else(|| model.name.clone()),
-            training_set: None,
-            status: Status::Ready,
-            created_at: at.clone(),
-            updated_at: at,
-            options: model.options.clone(),
-            error: None,
-        };
+        let record = ModelRecord::new(
+            id.clone(),
+            name.unwrap_or_else(|| model.name.clone()),
+            None,
+            Status::Ready,
+            now(),
+            model.options.clone(),
+        );
         let bytes = serde_json::to_vec(&model).map_err(io::Error::other)?;
         write_atomic(&self.model_path(&id), &bytes)?;
         self.write_record(&record)?;
@@ -319,20 +338,17 @@ impl Registry {
             record,
             Some(Arc::new(ReadyModel::new(model))),
         ));
-        self.models
-            .write()
-            .unwrap_or_else(|e| e.into_inner())
-            .insert(id, entry.clone());
+        write(&self.models).insert(id, entry.clone());
         Ok(entry)
     }
 
     pub fn models(&self) -> Vec<Arc<ModelEntry>> {
-        let models = self.models.read().unwrap_or_else(|e| e.into_inner());
+        let models = read(&self.models);
         models.values().cloned().collect()
     }
 
     pub fn model(&self, id: &str) -> Option<Arc<ModelEntry>> {
-        let models = self.models.read().unwrap_or_else(|e| e.into_inner());
+        let models = read(&self.models);
         models.get(id).cloned()
     }
 
@@ -351,10 +367,7 @@ impl Registry {
         remove(&self.model_path(id))?;
         entry.deleted.store(true, Ordering::Relaxed);
         drop(record);
-        self.models
-            .write()
-            .unwrap_or_else(|e| e.into_inner())
-            .remove(id);
+        write(&self.models).remove(id);
         Ok(true)
     }
 
@@ -398,8 +411,7 @@ impl Registry {
         next.error = None;
         next.updated_at = now();
         self.write_record(&next)?;
-        *entry.ready.write().unwrap_or_else(|e| e.into_inner()) =
-            Some(Arc::new(ReadyModel::new(model)));
+        *write(&entry.ready) = Some(Arc::new(ReadyModel::new(model)));
         entry.set_progress(1.0);
         *record = next;
         Ok(true)
@@ -603,18 +615,14 @@ fn load_models(
         }
         match read_model(path) {
             Ok(model) => {
-                let at = modified(path);
-                let record = ModelRecord {
-                    format_version: RECORD_VERSION,
-                    id: id.clone(),
-                    name: model.name.clone(),
-                    training_set: None,
-                    status: Status::Ready,
-                    created_at: at.clone(),
-                    updated_at: at,
-                    options: model.options.clone(),
-                    error: None,
-                };
+                let record = ModelRecord::new(
+                    id.clone(),
+                    model.name.clone(),
+                    None,
+                    Status::Ready,
+                    modified(path),
+                    model.options.clone(),
+                );
                 let ready = Arc::new(ReadyModel::new(model));
                 models.insert(id.clone(), Arc::new(ModelEntry::new(record, Some(ready))));
             }

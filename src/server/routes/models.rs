@@ -288,8 +288,7 @@ pub async fn import(
     headers: HeaderMap,
     raw: Result<Bytes, BytesRejection>,
 ) -> Result<Response, Problem> {
-    let Query(query) =
-        query.map_err(|e| Problem::new(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
+    let Query(query) = query.map_err(Problem::from)?;
     require_media_type(&headers, &["application/json"])?;
     let bytes = body(raw, state.config.max_body_bytes)?;
     if let Some(name) = &query.name {

@@ -17,13 +17,6 @@ use crate::evaluate::report::{EvaluateError, evaluate as evaluate_model};
 use crate::server::problem::{FieldError, Problem};
 use crate::server::session::{PredictionDoc, Session, StateDoc};
 
-fn decision_problem(pointer_base: &str, e: crate::classify::InvalidParam) -> Problem {
-    Problem::invalid_field(
-        format!("{pointer_base}{}", e.field),
-        format!("{} {}", e.value, e.reason),
-    )
-}
-
 /// `POST /v1/models/{id}/evaluate`: the body is a labelled test set (JSON or CSV); query
 /// parameters override decision parameters (`?theta_nom=0.8`).
 pub async fn evaluate(
@@ -33,8 +26,7 @@ pub async fn evaluate(
     headers: HeaderMap,
     raw: Result<Bytes, BytesRejection>,
 ) -> Result<Response, Problem> {
-    let Query(overrides) =
-        query.map_err(|e| Problem::new(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
+    let Query(overrides) = query.map_err(Problem::from)?;
     let ready = find_ready(&state, &id)?;
     let format = match require_media_type(&headers, &["application/json", "text/csv"])?.as_str() {
         "text/csv" => Format::Csv,
@@ -46,7 +38,7 @@ pub async fn evaluate(
         .options
         .decision
         .with(&overrides)
-        .map_err(|e| decision_problem("?", e))?;
+        .map_err(|e| Problem::invalid_param("?", e))?;
     let limits = state.config.limits;
     let report = compute(&state, move || {
         let test = read_training_set(&bytes, format, &limits).map_err(Problem::from)?;
@@ -117,7 +109,7 @@ pub async fn predict(
         .options
         .decision
         .with(&request.decision)
-        .map_err(|e| decision_problem("/decision/", e))?;
+        .map_err(|e| Problem::invalid_param("/decision/", e))?;
     let n = request.samples.len() as u64;
     let response = compute(&state, move || {
         let mut session = Session::new(ready, params);

@@ -76,8 +76,7 @@ pub async fn create(
     headers: HeaderMap,
     raw: Result<Bytes, BytesRejection>,
 ) -> Result<Response, Problem> {
-    let Query(query) =
-        query.map_err(|e| Problem::new(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
+    let Query(query) = query.map_err(Problem::from)?;
     let format = match require_media_type(&headers, &["application/json", "text/csv"])?.as_str() {
         "text/csv" => Format::Csv,
         _ => Format::Json,

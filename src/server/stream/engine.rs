@@ -285,6 +285,7 @@ pub async fn run<I, O>(
     O: Sink<Outbound> + Unpin,
 {
     let labels: Vec<String> = model.model.labels();
+    let labels_for_hello = labels.clone();
     let session = Session::new(model, options.params);
     let mut lp = Loop {
         out: &mut outgoing,
@@ -300,7 +301,7 @@ pub async fn run<I, O>(
     let hello = Hello {
         kind: "session",
         model: &options.model_id,
-        conditions: &lp.labels.clone(),
+        conditions: &labels_for_hello,
         decision: &options.params,
         max_batch: MAX_BATCH,
         max_message_bytes: MAX_MESSAGE_BYTES,
@@ -431,28 +432,12 @@ mod tests {
         });
         let incoming = stream::iter(frames);
         let metrics = Metrics::default();
-        if hold {
-            let incoming = incoming.chain(stream::pending());
-            run(
-                Box::pin(incoming),
-                Box::pin(sink),
-                model,
-                options,
-                &metrics,
-                shutdown,
-            )
-            .await;
+        let incoming: std::pin::Pin<Box<dyn Stream<Item = Inbound> + Send>> = if hold {
+            Box::pin(incoming.chain(stream::pending()))
         } else {
-            run(
-                Box::pin(incoming),
-                Box::pin(sink),
-                model,
-                options,
-                &metrics,
-                shutdown,
-            )
-            .await;
-        }
+            Box::pin(incoming)
+        };
+        run(incoming, Box::pin(sink), model, options, &metrics, shutdown).await;
         let guard = sent.lock().expect("lock");
         guard.clone()
     }

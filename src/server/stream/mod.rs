@@ -30,12 +30,14 @@ pub async fn handler(
     query: Result<Query<DecisionOverrides>, QueryRejection>,
     upgrade: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Result<Response, Problem> {
-    let Query(overrides) =
-        query.map_err(|e| Problem::new(StatusCode::BAD_REQUEST, "query", e.body_text()))?;
+    let Query(overrides) = query.map_err(Problem::from)?;
     let ready = find_ready(&state, &id)?;
-    let params = ready.model.options.decision.with(&overrides).map_err(|e| {
-        Problem::invalid_field(format!("?{}", e.field), format!("{} {}", e.value, e.reason))
-    })?;
+    let params = ready
+        .model
+        .options
+        .decision
+        .with(&overrides)
+        .map_err(|e| Problem::invalid_param("?", e))?;
     let upgrade = upgrade.map_err(|e| {
         Problem::new(
             StatusCode::UPGRADE_REQUIRED,
