@@ -7,6 +7,7 @@
 //! - [`stream`]: WebSocket sessions: protocol, session loop, upgrade handler.
 //! - [`routes`]: the route table and handlers, one file per resource.
 //! - [`auth`]: optional bearer tokens.
+//! - [`drain`]: unread request bodies are read before the answer goes out.
 //! - [`problem`]: RFC 9457 error bodies.
 //! - [`metrics`]: Prometheus counters.
 //!
@@ -14,6 +15,7 @@
 //! [`Config::compute_slots`] at a time; fits run on their own threads.
 
 pub mod auth;
+pub mod drain;
 pub mod fits;
 pub mod metrics;
 pub mod problem;

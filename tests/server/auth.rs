@@ -73,6 +73,26 @@ async fn writes_need_a_valid_token() {
     server.stop().await;
 }
 
+/// A refusal is sent before the body is needed; the server still reads the body, so that the
+/// client is not reset mid-upload and receives its 401 (an 8 MiB body makes the race certain).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_refused_large_upload_still_gets_its_401() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let server = server(dir.path(), false).await;
+    let body = vec![b' '; 8 << 20];
+    for attempt in 0..5 {
+        let r = reqwest::Client::new()
+            .post(format!("{}/v1/training-sets", server.base))
+            .header("content-type", "application/json")
+            .body(body.clone())
+            .send()
+            .await
+            .unwrap_or_else(|e| panic!("attempt {attempt}: the 401 was lost: {e:?}"));
+        assert_eq!(r.status(), 401, "attempt {attempt}");
+    }
+    server.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn with_auth_reads_everything_but_probes_needs_a_token() {
     let dir = tempfile::tempdir().expect("temp dir");

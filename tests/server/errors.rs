@@ -406,3 +406,38 @@ async fn upload_size_limits_are_configurable_and_named() {
     );
     server.stop().await;
 }
+
+/// Answers decided before the body is read (unknown route, wrong media type, unknown model,
+/// size limit) reach a client that is still uploading: the server reads the rest of the body
+/// (up to the body limit again) instead of resetting the connection. Multi-MiB bodies make the
+/// race certain.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn early_answers_reach_a_client_still_uploading() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let limit = 6 << 20;
+    let server = TestServer::start_with(Config {
+        models_dir: dir.path().to_path_buf(),
+        max_body_bytes: limit,
+        ..test_config()
+    })
+    .await;
+    for (path, content_type, size, status) in [
+        ("/v1/nothing-here", "application/json", limit - 1000, 404),
+        ("/v1/training-sets", "text/plain", limit - 1000, 415),
+        ("/v1/models/unknown/evaluate", "application/json", limit - 1000, 404),
+        ("/v1/training-sets", "application/json", limit + (2 << 20), 413),
+    ] {
+        let body = vec![b' '; size];
+        for attempt in 0..3 {
+            let r = reqwest::Client::new()
+                .post(format!("{}{path}", server.base))
+                .header("content-type", content_type)
+                .body(body.clone())
+                .send()
+                .await
+                .unwrap_or_else(|e| panic!("{path} attempt {attempt}: answer lost: {e:?}"));
+            assert_eq!(r.status(), status, "{path} {content_type}");
+        }
+    }
+    server.stop().await;
+}

@@ -130,6 +130,10 @@ pub fn router(state: Arc<AppState>) -> Router {
             crate::server::auth::require,
         ))
         .layer(middleware::map_response(problem_fallback))
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            crate::server::drain::unread_bodies,
+        ))
         .layer(middleware::from_fn_with_state(state.clone(), track))
         .layer(PropagateRequestIdLayer::x_request_id())
         .layer(
