@@ -68,7 +68,9 @@ tags:
   - name: models
     description: Fitted models, their fits, export and import.
   - name: inference
-    description: Evaluation and prediction with a ready model.
+    description: Evaluation and prediction with a ready model; streaming sessions and watching them.
+  - name: view
+    description: The browser view of sessions.
 
 paths:
   /healthz:
@@ -269,6 +271,42 @@ paths:
           headers:
             X-Request-Id:
               $ref: '#/components/headers/X-Request-Id'
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/training-sets/{id}/trajectories/{index}:
+    parameters:
+      - $ref: '#/components/parameters/TrainingSetId'
+      - name: index
+        in: path
+        required: true
+        description: Position of the trajectory in the set, counting from 0 through the conditions in order.
+        schema:
+          type: integer
+          minimum: 0
+    get:
+      tags: [training-sets]
+      operationId: getTrajectory
+      summary: One trajectory's samples
+      description: What a replay client streams (the `/view` page does).
+      responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '200':
+          description: The trajectory, validated (orientations sign-continuous).
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Trajectory'
+        '400':
+          $ref: '#/components/responses/BadRequest'
         '404':
           $ref: '#/components/responses/NotFound'
         '408':
@@ -599,9 +637,11 @@ paths:
           before the first sample of a trajectory (after opening or a reset).
 
         **Server to client**, each with a `type`:
-        - `session`, once on open: `{"type": "session", "model": "demo", "conditions": ["b-r", ...],
+        - `session`, once on open: `{"type": "session", "model": "demo", "session_id": "s1", "conditions": ["b-r", ...],
           "decision": {...}, "max_batch": 1000, "max_message_bytes": 1048576,
-          "idle_timeout_s": 30, "prediction_refresh_steps": 24}`;
+          "idle_timeout_s": 30, "max_messages_per_s": 1000, "prediction_refresh_steps": 24}`
+          (`session_id` names the session in `GET /v1/sessions`; `max_messages_per_s` is the rate
+          limit below, 0 for none);
         - `probabilities`, exactly one per accepted sample:
           `{"type": "probabilities", "step": 12, "t": 0.05, "probabilities": {"b-r": 0.61, "t-r": 0.39}, "eliminated": ["b-u"]}`
           (probabilities of the active conditions, eq. 12; `step` counts accepted samples from 1);
@@ -665,6 +705,133 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
 
+  /v1/sessions:
+    get:
+      tags: [inference]
+      operationId: listSessions
+      summary: Open streaming sessions
+      description: Every WebSocket session open on `/v1/models/{id}/stream`, with its watch link.
+      responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '200':
+          description: The open sessions, oldest first.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/SessionList'
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /v1/sessions/{id}/watch:
+    parameters:
+      - name: id
+        in: path
+        required: true
+        description: Id of an open session (`session_id` of its `session` message).
+        schema:
+          type: string
+        example: s1
+    get:
+      tags: [inference]
+      operationId: watchSession
+      summary: Watch an open session over a WebSocket
+      description: |
+        A read-only WebSocket on another client's session. The first frame is
+        `{"type": "watching", "session": "s1", "model": "demo", "conditions": [...], "decision": {...}, "samples": 120}`
+        (`samples`: accepted so far). From then on the watcher gets a copy of every frame the
+        session sends its client (`probabilities`, `eliminated`, `nominated`, `prediction`,
+        `reset`, `settings`, `error`), each accepted sample as
+        `{"type": "sample", "step": 121, "t": 0.5, "position": [...], "orientation": [...]}`
+        before its `probabilities`, and `{"type": "closed", "code": 4408, "reason": "..."}` if the
+        server closes the session. The session never waits for its watchers: one that falls more
+        than 1024 frames behind gets `{"type": "lagged", "skipped": n}` and continues with the
+        newest. When the session ends the watcher is closed with 1000. Text a watcher sends is
+        ignored. Each watcher counts against `HANDOVER_MAX_SESSIONS`.
+      responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '101':
+          description: Switching to the WebSocket protocol; the first message is `watching`.
+        '404':
+          $ref: '#/components/responses/NotFound'
+        '426':
+          description: Not a WebSocket upgrade request (`websocket-required`).
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          description: The server holds its limit of concurrent sessions and watchers (`too-many-sessions`); retry later.
+          headers:
+            Retry-After:
+              description: Seconds to wait before trying again.
+              schema:
+                type: integer
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+
+  /view:
+    get:
+      tags: [view]
+      operationId: view
+      summary: The browser view
+      description: |
+        A page for looking at sessions: pick a ready model, then replay a stored training-set
+        trajectory through a streaming session (at recorded speed or faster) or watch an open
+        session. It plots each condition's probability over time with elimination and
+        nomination markers (the paper's Fig. 2), the observed hand path and the predicted
+        remainder with its velocity uncertainty in two projections (top, x-y; side, x-z), and
+        the predicted final pose. It uses only the public API, so it doubles as a reference
+        client. With tokens configured, give one in the page's token field.
+      security:
+        - {}
+      responses:
+        '200':
+          description: The page.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            text/html:
+              schema:
+                type: string
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
+  /view/view.js:
+    get:
+      tags: [view]
+      operationId: viewScript
+      summary: The browser view's script
+      security:
+        - {}
+      responses:
+        '200':
+          description: The script.
+          headers:
+            X-Request-Id:
+              $ref: '#/components/headers/X-Request-Id'
+          content:
+            text/javascript:
+              schema:
+                type: string
+        '408':
+          $ref: '#/components/responses/RequestTimeout'
+        '500':
+          $ref: '#/components/responses/InternalError'
+
 security:
   - {}
   - bearerAuth: []
@@ -677,8 +844,8 @@ components:
       description: >
         Optional. With `HANDOVER_API_TOKEN` (or `HANDOVER_API_TOKEN_FILE`) set, mutating requests
         need `Authorization: Bearer TOKEN`; with `HANDOVER_AUTH_READS`, reads and streams too
-        (`/healthz`, `/readyz` and `/openapi.yaml` stay open). The stream route also accepts
-        `?access_token=TOKEN` for clients that cannot set headers.
+        (`/healthz`, `/readyz`, `/openapi.yaml` and the `/view` page stay open). The stream
+        and watch routes also accept `?access_token=TOKEN` for clients that cannot set headers.
   parameters:
     TrainingSetId:
       name: id
@@ -894,9 +1061,10 @@ components:
         | `malformed-csv` | 400 | a CSV body that cannot be read |
         | `invalid-model` | 400 | an import body that is not a model file |
         | `query` | 400 | an unknown or unparsable query parameter |
+        | `path` | 400 | an unparsable path parameter (a trajectory index) |
         | `body` | 400 | the request body could not be received |
         | `unsupported-media-type` | 415 | missing or unaccepted `Content-Type` |
-        | `not-found` | 404 | no training set or model with that id |
+        | `not-found` | 404 | no training set, model, trajectory or open session with that id |
         | `no-route` | 404 | no such route |
         | `method-not-allowed` | 405 | the route does not accept that method |
         | `model-not-ready` | 409 | the model is not `ready` |
@@ -904,8 +1072,8 @@ components:
         | `timeout` | 408 | the request took longer than the request timeout |
         | `fit-queue-full` | 429 | the fit queue is full |
         | `unauthorized` | 401 | no valid bearer token where one is required |
-        | `websocket-required` | 426 | a plain request to the WebSocket route |
-        | `too-many-sessions` | 503 | the server holds its limit of streaming sessions |
+        | `websocket-required` | 426 | a plain request to a WebSocket route |
+        | `too-many-sessions` | 503 | the server holds its limit of streaming sessions and watchers |
         | `internal` | 500 | an internal error |
         | `http` | any | any other error status produced below the handlers |
       required: [type, title, status, detail]
@@ -919,6 +1087,7 @@ components:
             - urn:handover:problem:malformed-csv
             - urn:handover:problem:invalid-model
             - urn:handover:problem:query
+            - urn:handover:problem:path
             - urn:handover:problem:body
             - urn:handover:problem:unsupported-media-type
             - urn:handover:problem:not-found
@@ -1201,6 +1370,25 @@ components:
         median_rate_hz:
           type: number
           description: '`1 / median sample period`, Hz.'
+    Trajectory:
+      type: object
+      description: One trajectory of a stored training set.
+      required: [training_set, index, condition, id, samples]
+      additionalProperties: false
+      properties:
+        training_set:
+          type: string
+        index:
+          type: integer
+          minimum: 0
+        condition:
+          type: string
+        id:
+          type: string
+        samples:
+          type: array
+          items:
+            $ref: '#/components/schemas/Sample'
     TrainingSetList:
       type: object
       required: [items]
@@ -1210,6 +1398,41 @@ components:
           type: array
           items:
             $ref: '#/components/schemas/TrainingSet'
+    SessionList:
+      type: object
+      required: [items]
+      additionalProperties: false
+      properties:
+        items:
+          type: array
+          items:
+            type: object
+            required: [id, model, opened_at, samples, watchers, links]
+            additionalProperties: false
+            properties:
+              id:
+                type: string
+              model:
+                type: string
+              opened_at:
+                type: string
+                format: date-time
+              samples:
+                type: integer
+                minimum: 0
+                description: Samples the session has accepted, over all its trajectories.
+              watchers:
+                type: integer
+                minimum: 0
+              links:
+                type: object
+                required: [watch, model]
+                additionalProperties: false
+                properties:
+                  watch:
+                    type: string
+                  model:
+                    type: string
 
     # ---------------------------------------------------------------- options
     KernelKind:

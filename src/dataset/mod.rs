@@ -83,6 +83,25 @@ pub struct Trajectory {
     pub poses: Vec<Pose>,
 }
 
+impl Trajectory {
+    /// The wire form of this trajectory (id filled in).
+    pub fn to_doc(&self) -> TrajectoryDoc {
+        TrajectoryDoc {
+            id: Some(self.id.clone()),
+            samples: self
+                .t
+                .iter()
+                .zip(&self.poses)
+                .map(|(&t, pose)| SampleDoc {
+                    t,
+                    position: pose.position_array(),
+                    orientation: pose.orientation_array(),
+                })
+                .collect(),
+        }
+    }
+}
+
 /// A validated condition with at least 2 trajectories.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Condition {
@@ -119,23 +138,7 @@ impl TrainingSet {
                 .iter()
                 .map(|c| ConditionDoc {
                     label: c.label.clone(),
-                    trajectories: c
-                        .trajectories
-                        .iter()
-                        .map(|tr| TrajectoryDoc {
-                            id: Some(tr.id.clone()),
-                            samples: tr
-                                .t
-                                .iter()
-                                .zip(&tr.poses)
-                                .map(|(&t, pose)| SampleDoc {
-                                    t,
-                                    position: pose.position_array(),
-                                    orientation: pose.orientation_array(),
-                                })
-                                .collect(),
-                        })
-                        .collect(),
+                    trajectories: c.trajectories.iter().map(Trajectory::to_doc).collect(),
                 })
                 .collect(),
         }

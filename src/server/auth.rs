@@ -3,8 +3,9 @@
 //! With tokens configured (`HANDOVER_API_TOKEN`, or `HANDOVER_API_TOKEN_FILE` with one token
 //! per line), every mutating request (`POST`, `DELETE`, ...) needs `Authorization: Bearer
 //! TOKEN`; with `HANDOVER_AUTH_READS` set, so do reads and streams, except `/healthz`,
-//! `/readyz` and `/openapi.yaml` (probes and the contract stay open). A WebSocket client that
-//! cannot set headers (a browser) may pass `?access_token=TOKEN` on the stream route; it is
+//! `/readyz`, `/openapi.yaml` and the `/view` page (probes, the contract and a page without
+//! data stay open). A WebSocket client that
+//! cannot set headers (a browser) may pass `?access_token=TOKEN` on the stream and watch routes; it is
 //! removed from the URI before anything else sees it. Tokens are compared in constant time
 //! (`subtle`) and never logged. A refusal is 401 problem+json with `WWW-Authenticate`.
 
@@ -72,7 +73,11 @@ impl Auth {
         if !read {
             return true;
         }
-        self.reads && !matches!(path, "/healthz" | "/readyz" | "/openapi.yaml")
+        self.reads
+            && !matches!(
+                path,
+                "/healthz" | "/readyz" | "/openapi.yaml" | "/view" | "/view/view.js"
+            )
     }
 }
 
@@ -121,7 +126,8 @@ pub async fn require(
     mut request: Request,
     next: Next,
 ) -> Response {
-    let (query_token, stripped) = if request.uri().path().ends_with("/stream") {
+    let path = request.uri().path();
+    let (query_token, stripped) = if path.ends_with("/stream") || path.ends_with("/watch") {
         take_query_token(request.uri())
     } else {
         (None, None)

@@ -10,6 +10,7 @@
 //! - [`drain`]: unread request bodies are read before the answer goes out.
 //! - [`problem`]: RFC 9457 error bodies.
 //! - [`metrics`]: Prometheus counters.
+//! - [`view`]: the browser page at `/view`.
 //!
 //! CPU-heavy request work (evaluation, prediction) runs on the blocking pool, at most
 //! [`Config::compute_slots`] at a time; fits run on their own threads.
@@ -23,6 +24,7 @@ pub mod registry;
 pub mod routes;
 pub mod session;
 pub mod stream;
+pub mod view;
 
 use std::future::Future;
 use std::io;
@@ -130,6 +132,8 @@ pub struct AppState {
     /// Permits for session rollouts (`Config::rollout_slots`).
     pub rollouts: Arc<Semaphore>,
     pub auth: auth::Auth,
+    /// Open streaming sessions, for `GET /v1/sessions` and watchers.
+    pub live: Arc<stream::live::LiveSessions>,
     /// Turns true at shutdown; open sessions close with 1001.
     pub shutdown: tokio::sync::watch::Sender<bool>,
 }
@@ -176,6 +180,7 @@ impl Server {
                 sessions,
                 rollouts,
                 auth,
+                live: Arc::default(),
                 shutdown,
             }),
             listener,

@@ -97,13 +97,21 @@ async fn a_refused_large_upload_still_gets_its_401() {
 async fn with_auth_reads_everything_but_probes_needs_a_token() {
     let dir = tempfile::tempdir().expect("temp dir");
     let server = server(dir.path(), true).await;
-    for open in ["/healthz", "/readyz", "/openapi.yaml"] {
+    for open in [
+        "/healthz",
+        "/readyz",
+        "/openapi.yaml",
+        "/view",
+        "/view/view.js",
+    ] {
         assert_eq!(server.get(open).await.status, 200, "{open}");
     }
     for closed in [
         "/v1/models",
         "/v1/models/demo",
         "/v1/training-sets",
+        "/v1/sessions",
+        "/v1/sessions/s1/watch",
         "/metrics",
     ] {
         server.get(closed).await.problem(401, "unauthorized");

@@ -424,8 +424,18 @@ async fn early_answers_reach_a_client_still_uploading() {
     for (path, content_type, size, status) in [
         ("/v1/nothing-here", "application/json", limit - 1000, 404),
         ("/v1/training-sets", "text/plain", limit - 1000, 415),
-        ("/v1/models/unknown/evaluate", "application/json", limit - 1000, 404),
-        ("/v1/training-sets", "application/json", limit + (2 << 20), 413),
+        (
+            "/v1/models/unknown/evaluate",
+            "application/json",
+            limit - 1000,
+            404,
+        ),
+        (
+            "/v1/training-sets",
+            "application/json",
+            limit + (2 << 20),
+            413,
+        ),
     ] {
         let body = vec![b' '; size];
         for attempt in 0..3 {

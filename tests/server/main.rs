@@ -11,4 +11,6 @@ mod readme;
 mod registry;
 mod stream;
 mod support;
+mod view;
 mod walkthrough;
+mod watch;

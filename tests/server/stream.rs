@@ -13,11 +13,11 @@ use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
 
 use crate::support::{TestServer, test_config};
 
-type Socket =
+pub(crate) type Socket =
     tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
 /// A models directory holding a copy of the demo model.
-fn demo_dir() -> tempfile::TempDir {
+pub(crate) fn demo_dir() -> tempfile::TempDir {
     let dir = tempfile::tempdir().expect("temp dir");
     std::fs::copy(
         concat!(env!("CARGO_MANIFEST_DIR"), "/models/demo.model.json"),
@@ -28,7 +28,7 @@ fn demo_dir() -> tempfile::TempDir {
 }
 
 /// A fresh trajectory of the demo's generator (240 Hz) for `condition` (index).
-fn trajectory(condition: usize) -> (String, Vec<SampleDoc>) {
+pub(crate) fn trajectory(condition: usize) -> (String, Vec<SampleDoc>) {
     let set = generate(&SynthOptions {
         seed: 4242,
         conditions: 10,
@@ -39,7 +39,7 @@ fn trajectory(condition: usize) -> (String, Vec<SampleDoc>) {
     (c.label.clone(), c.trajectories[0].samples.clone())
 }
 
-async fn connect(server: &TestServer, query: &str) -> Socket {
+pub(crate) async fn connect(server: &TestServer, query: &str) -> Socket {
     let url = format!(
         "{}/v1/models/demo/stream{query}",
         server.base.replace("http://", "ws://")
@@ -50,7 +50,7 @@ async fn connect(server: &TestServer, query: &str) -> Socket {
     socket
 }
 
-async fn next_json(socket: &mut Socket) -> Value {
+pub(crate) async fn next_json(socket: &mut Socket) -> Value {
     loop {
         let message = tokio::time::timeout(Duration::from_secs(10), socket.next())
             .await
@@ -65,7 +65,7 @@ async fn next_json(socket: &mut Socket) -> Value {
     }
 }
 
-async fn send(socket: &mut Socket, value: &Value) {
+pub(crate) async fn send(socket: &mut Socket, value: &Value) {
     socket
         .send(Message::Text(value.to_string().into()))
         .await
@@ -73,7 +73,7 @@ async fn send(socket: &mut Socket, value: &Value) {
 }
 
 /// Reads until a message of `kind` arrives; returns it and what came before.
-async fn until(socket: &mut Socket, kind: &str) -> (Value, Vec<Value>) {
+pub(crate) async fn until(socket: &mut Socket, kind: &str) -> (Value, Vec<Value>) {
     let mut before = Vec::new();
     loop {
         let m = next_json(socket).await;

@@ -46,6 +46,7 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("POST", "/v1/training-sets"),
     ("GET", "/v1/training-sets"),
     ("GET", "/v1/training-sets/{id}"),
+    ("GET", "/v1/training-sets/{id}/trajectories/{index}"),
     ("DELETE", "/v1/training-sets/{id}"),
     ("POST", "/v1/models"),
     ("GET", "/v1/models"),
@@ -56,6 +57,10 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("POST", "/v1/models/{id}/evaluate"),
     ("POST", "/v1/models/{id}/predict"),
     ("GET", "/v1/models/{id}/stream"),
+    ("GET", "/v1/sessions"),
+    ("GET", "/v1/sessions/{id}/watch"),
+    ("GET", "/view"),
+    ("GET", "/view/view.js"),
 ];
 
 fn handler(method: &str, path: &str) -> MethodRouter<Arc<AppState>> {
@@ -68,6 +73,7 @@ fn handler(method: &str, path: &str) -> MethodRouter<Arc<AppState>> {
         ("POST", "/v1/training-sets") => post(training_sets::create),
         ("GET", "/v1/training-sets") => get(training_sets::list),
         ("GET", "/v1/training-sets/{id}") => get(training_sets::get),
+        ("GET", "/v1/training-sets/{id}/trajectories/{index}") => get(training_sets::trajectory),
         ("DELETE", "/v1/training-sets/{id}") => delete(training_sets::delete),
         ("POST", "/v1/models") => post(models::create),
         ("GET", "/v1/models") => get(models::list),
@@ -78,6 +84,10 @@ fn handler(method: &str, path: &str) -> MethodRouter<Arc<AppState>> {
         ("POST", "/v1/models/{id}/evaluate") => post(predict::evaluate),
         ("POST", "/v1/models/{id}/predict") => post(predict::predict),
         ("GET", "/v1/models/{id}/stream") => get(crate::server::stream::handler),
+        ("GET", "/v1/sessions") => get(crate::server::stream::live::list),
+        ("GET", "/v1/sessions/{id}/watch") => get(crate::server::stream::live::watch),
+        ("GET", "/view") => get(crate::server::view::page),
+        ("GET", "/view/view.js") => get(crate::server::view::script),
         _ => on(MethodFilter::GET, ops::unrouted),
     }
 }
@@ -86,6 +96,7 @@ fn handler(method: &str, path: &str) -> MethodRouter<Arc<AppState>> {
 pub fn router(state: Arc<AppState>) -> Router {
     let mut router = Router::new();
     let mut paths: Vec<&str> = ROUTES.iter().map(|(_, p)| *p).collect();
+    paths.sort_unstable();
     paths.dedup();
     for path in paths {
         let mut methods: Option<MethodRouter<Arc<AppState>>> = None;

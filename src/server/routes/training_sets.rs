@@ -1,4 +1,5 @@
-//! `/v1/training-sets`: upload (JSON of SPEC 4 or CSV), list, get, delete.
+//! `/v1/training-sets`: upload (JSON of SPEC 4 or CSV), list, get, delete, and one
+//! trajectory's samples (for replay clients such as the `/view` page).
 
 use std::sync::Arc;
 
@@ -128,6 +129,64 @@ pub async fn get(state: AppStateRef, Path(id): Path<String>) -> Result<Response,
     Ok(json(
         StatusCode::OK,
         &TrainingSetResource::from(set.as_ref()),
+    ))
+}
+
+/// One trajectory of a stored set, as `GET /v1/training-sets/{id}/trajectories/{index}` shows
+/// it: the samples as uploaded (validated, orientations sign-continuous).
+#[derive(Debug, Serialize)]
+pub struct TrajectoryResource {
+    pub training_set: String,
+    /// Position in the set, counting through the conditions in order.
+    pub index: usize,
+    pub condition: String,
+    pub id: String,
+    pub samples: Vec<crate::dataset::SampleDoc>,
+}
+
+/// `GET /v1/training-sets/{id}/trajectories/{index}`: what a replay client streams.
+pub async fn trajectory(
+    state: AppStateRef,
+    Path((id, index)): Path<(String, String)>,
+) -> Result<Response, Problem> {
+    let set = find(&state, &id)?;
+    let total: usize = set.summary.conditions.iter().map(|c| c.trajectories).sum();
+    let n: usize = index.parse().map_err(|_| {
+        Problem::new(
+            StatusCode::BAD_REQUEST,
+            "path",
+            format!(
+                "a trajectory index is a whole number from 0 to {}, not {index:?}",
+                total.saturating_sub(1)
+            ),
+        )
+    })?;
+    let found = set
+        .set
+        .conditions
+        .iter()
+        .flat_map(|c| c.trajectories.iter().map(move |tr| (c, tr)))
+        .nth(n);
+    let Some((condition, tr)) = found else {
+        return Err(Problem::new(
+            StatusCode::NOT_FOUND,
+            "not-found",
+            format!(
+                "training set {id:?} has {total} trajectories (0 to {}), not {n}",
+                total.saturating_sub(1)
+            ),
+        ));
+    };
+    let doc = tr.to_doc();
+    Ok(json(
+        StatusCode::OK,
+        &TrajectoryResource {
+            training_set: set.id.clone(),
+            index: n,
+            condition: condition.label.clone(),
+            id: tr.id.clone(),
+            samples: doc.samples,
+        },
     ))
 }
 

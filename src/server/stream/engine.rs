@@ -18,6 +18,7 @@ use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use tokio::time::{Instant, timeout_at};
 
+use super::live::LiveSession;
 use super::protocol::{
     Ack, ClientMessage, ErrorFrame, FrameError, Hello, MAX_BATCH, MAX_MESSAGE_BYTES, Probabilities,
     close, parse,
@@ -62,6 +63,9 @@ pub struct SessionOptions {
     /// skipped and tried again at the next sample, so rollouts can never take the cores the
     /// per-sample replies need.
     pub rollouts: Arc<tokio::sync::Semaphore>,
+    /// The session's entry in the open-session list, whose watchers get a copy of every
+    /// frame ([`super::live`]); `None` for unlisted sessions.
+    pub live: Option<Arc<LiveSession>>,
 }
 
 struct Loop<'a, O> {
@@ -79,6 +83,17 @@ struct Loop<'a, O> {
     window: (Instant, u64),
 }
 
+/// `{"type": "sample", "step", "t", "position", "orientation"}`: an accepted sample, for
+/// watchers (the session's own client knows what it sent).
+#[derive(serde::Serialize)]
+struct ObservedSample<'a> {
+    #[serde(rename = "type")]
+    kind: &'static str,
+    step: usize,
+    #[serde(flatten)]
+    sample: &'a SampleDoc,
+}
+
 /// Why the loop ended from inside.
 struct Closed;
 
@@ -86,7 +101,23 @@ impl<O> Loop<'_, O>
 where
     O: Sink<Outbound> + Unpin,
 {
+    /// The live entry, when somebody is watching.
+    fn watched(&self) -> Option<&LiveSession> {
+        self.options
+            .live
+            .as_deref()
+            .filter(|l| l.tap.receiver_count() > 0)
+    }
+
+    /// Copies a frame to the watchers (nothing is copied when there are none).
+    fn publish(&self, text: &str) {
+        if let Some(live) = self.watched() {
+            let _ = live.tap.send(Arc::from(text));
+        }
+    }
+
     async fn send_text(&mut self, text: String) -> Result<(), Closed> {
+        self.publish(&text);
         self.out
             .send(Outbound::Text(text))
             .await
@@ -118,6 +149,13 @@ where
     }
 
     async fn close(&mut self, code: u16, reason: &str) {
+        if self.watched().is_some()
+            && let Ok(text) = serde_json::to_string(&serde_json::json!({
+                "type": "closed", "code": code, "reason": reason,
+            }))
+        {
+            self.publish(&text);
+        }
         let _ = self
             .out
             .send(Outbound::Close {
@@ -142,6 +180,18 @@ where
             return Ok(());
         }
         self.metrics.samples_total.fetch_add(1, Ordering::Relaxed);
+        if let Some(live) = &self.options.live {
+            live.samples.fetch_add(1, Ordering::Relaxed);
+        }
+        if self.watched().is_some()
+            && let Ok(text) = serde_json::to_string(&ObservedSample {
+                kind: "sample",
+                step,
+                sample,
+            })
+        {
+            self.publish(&text);
+        }
         let text = {
             let (probabilities, active) = self.session.probabilities();
             serde_json::to_string(&Probabilities {
@@ -301,11 +351,13 @@ pub async fn run<I, O>(
     let hello = Hello {
         kind: "session",
         model: &options.model_id,
+        session_id: options.live.as_ref().map(|l| l.id.as_str()),
         conditions: &labels_for_hello,
         decision: &options.params,
         max_batch: MAX_BATCH,
         max_message_bytes: MAX_MESSAGE_BYTES,
         idle_timeout_s: options.idle_timeout.as_secs_f64(),
+        max_messages_per_s: options.max_messages_per_s,
         prediction_refresh_steps: options.refresh_steps,
     };
     if lp.send(&hello).await.is_err() {
@@ -414,6 +466,7 @@ mod tests {
             refresh_steps: 10,
             max_messages_per_s: 0,
             rollouts: Arc::new(tokio::sync::Semaphore::new(1)),
+            live: None,
         }
     }
 

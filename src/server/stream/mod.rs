@@ -1,7 +1,9 @@
 //! Streaming sessions, `GET /v1/models/{id}/stream` (WebSocket): the wire [`protocol`], the
 //! transport-independent session loop ([`engine`]), and the axum adapter ([`handler`]).
+//! [`live`] lists open sessions and lets others watch them.
 
 pub mod engine;
+pub mod live;
 pub mod protocol;
 
 use std::sync::Arc;
@@ -60,7 +62,9 @@ pub async fn handler(
             .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
         return Ok(response);
     };
+    let registration = state.live.register(&id, ready.model.labels(), params);
     let options = SessionOptions {
+        live: Some(registration.session.clone()),
         model_id: id,
         params,
         idle_timeout: state.config.session_idle_timeout,
@@ -75,6 +79,7 @@ pub async fn handler(
         .max_write_buffer_size(4 * protocol::MAX_MESSAGE_BYTES)
         .on_upgrade(move |socket| async move {
             let _permit = permit;
+            let _listed = registration;
             serve_socket(socket, ready, options, state).await;
         }))
 }

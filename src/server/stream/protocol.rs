@@ -11,6 +11,7 @@
 //! Server to client, each with `"type"`: `session` (once, on open), `probabilities` (exactly
 //! one per accepted sample), `eliminated` / `nominated` events, `prediction` (after
 //! nomination and on refresh), `reset` and `settings` (acknowledgements), `error`.
+//! Watchers of a session ([`super::live`]) get the same frames plus `sample` and `closed`.
 //! A bad message gets an `error` frame and the session goes on; only protocol violations close
 //! it, with one of the close codes below.
 
@@ -202,11 +203,17 @@ pub struct Hello<'a> {
     #[serde(rename = "type")]
     pub kind: &'static str,
     pub model: &'a str,
+    /// Id in `GET /v1/sessions`, to watch this session from elsewhere.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub session_id: Option<&'a str>,
     pub conditions: &'a [String],
     pub decision: &'a DecisionParams,
     pub max_batch: usize,
     pub max_message_bytes: usize,
     pub idle_timeout_s: f64,
+    /// Samples (or other messages) per second past which the session closes with 4429; 0:
+    /// no limit. A replaying client paces itself below it.
+    pub max_messages_per_s: u32,
     pub prediction_refresh_steps: usize,
 }
 

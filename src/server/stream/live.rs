@@ -1,0 +1,252 @@
+//! Open streaming sessions, and watching one: `GET /v1/sessions` lists them;
+//! `GET /v1/sessions/{id}/watch` (WebSocket) receives, from the moment it joins, a copy of every
+//! frame the session sends its client, each accepted sample as
+//! `{"type": "sample", "step", "t", "position", "orientation"}`, and
+//! `{"type": "closed", "code", "reason"}` when the session ends.
+//!
+//! A session publishes to a bounded broadcast channel ([`WATCH_BUFFER`] frames) and never
+//! waits for a watcher: with nobody watching it copies nothing; a watcher that falls behind
+//! gets `{"type": "lagged", "skipped": n}` and continues from the newest frames. Watchers
+//! send nothing (text they send is ignored) and hold a session permit each
+//! (`HANDOVER_MAX_SESSIONS`).
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+
+use axum::extract::Path;
+use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use futures_util::{SinkExt, StreamExt};
+use serde::Serialize;
+use tokio::sync::broadcast;
+
+use super::protocol::close;
+use crate::classify::DecisionParams;
+use crate::server::AppState;
+use crate::server::problem::Problem;
+use crate::server::routes::{AppStateRef, json};
+
+/// Frames a watcher may fall behind before it skips to the newest.
+pub const WATCH_BUFFER: usize = 1024;
+
+/// What the session sends to its watchers.
+pub type Tap = broadcast::Sender<Arc<str>>;
+
+/// One open session as the list shows it.
+#[derive(Debug)]
+pub struct LiveSession {
+    pub id: String,
+    pub model: String,
+    pub opened_at: String,
+    pub conditions: Vec<String>,
+    pub decision: DecisionParams,
+    /// Samples accepted so far (all trajectories).
+    pub samples: AtomicUsize,
+    pub tap: Tap,
+}
+
+/// The open sessions.
+#[derive(Debug, Default)]
+pub struct LiveSessions {
+    next: AtomicU64,
+    open: Mutex<BTreeMap<String, Arc<LiveSession>>>,
+}
+
+/// Removes its session from the list when the session ends.
+#[derive(Debug)]
+pub struct Registration {
+    sessions: Arc<LiveSessions>,
+    pub session: Arc<LiveSession>,
+}
+
+impl Drop for Registration {
+    fn drop(&mut self) {
+        self.sessions.lock().remove(&self.session.id);
+    }
+}
+
+impl LiveSessions {
+    fn lock(&self) -> std::sync::MutexGuard<'_, BTreeMap<String, Arc<LiveSession>>> {
+        self.open.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// Lists a new session; it stays listed while the registration lives.
+    pub fn register(
+        self: &Arc<Self>,
+        model: &str,
+        conditions: Vec<String>,
+        decision: DecisionParams,
+    ) -> Registration {
+        let id = format!("s{}", self.next.fetch_add(1, Ordering::Relaxed) + 1);
+        let session = Arc::new(LiveSession {
+            id: id.clone(),
+            model: model.to_string(),
+            opened_at: crate::server::registry::files::now(),
+            conditions,
+            decision,
+            samples: AtomicUsize::new(0),
+            tap: broadcast::channel(WATCH_BUFFER).0,
+        });
+        self.lock().insert(id, session.clone());
+        Registration {
+            sessions: self.clone(),
+            session,
+        }
+    }
+
+    pub fn get(&self, id: &str) -> Option<Arc<LiveSession>> {
+        self.lock().get(id).cloned()
+    }
+
+    pub fn list(&self) -> Vec<Arc<LiveSession>> {
+        self.lock().values().cloned().collect()
+    }
+}
+
+/// A session in `GET /v1/sessions`.
+#[derive(Debug, Serialize)]
+struct SessionResource<'a> {
+    id: &'a str,
+    model: &'a str,
+    opened_at: &'a str,
+    samples: usize,
+    watchers: usize,
+    links: Links,
+}
+
+#[derive(Debug, Serialize)]
+struct Links {
+    watch: String,
+    model: String,
+}
+
+impl<'a> From<&'a LiveSession> for SessionResource<'a> {
+    fn from(s: &'a LiveSession) -> Self {
+        Self {
+            id: &s.id,
+            model: &s.model,
+            opened_at: &s.opened_at,
+            samples: s.samples.load(Ordering::Relaxed),
+            watchers: s.tap.receiver_count(),
+            links: Links {
+                watch: format!("/v1/sessions/{}/watch", s.id),
+                model: format!("/v1/models/{}", s.model),
+            },
+        }
+    }
+}
+
+/// `GET /v1/sessions`.
+pub async fn list(state: AppStateRef) -> Response {
+    let open = state.live.list();
+    let items: Vec<SessionResource<'_>> = open.iter().map(|s| s.as_ref().into()).collect();
+    json(StatusCode::OK, &serde_json::json!({ "items": items }))
+}
+
+/// `{"type": "watching", ...}`, the first frame a watcher gets.
+#[derive(Debug, Serialize)]
+struct Watching<'a> {
+    #[serde(rename = "type")]
+    kind: &'static str,
+    session: &'a str,
+    model: &'a str,
+    conditions: &'a [String],
+    decision: &'a DecisionParams,
+    samples: usize,
+}
+
+/// `GET /v1/sessions/{id}/watch`: 404 for a session that is not open, 503 at the session limit.
+pub async fn watch(
+    state: AppStateRef,
+    Path(id): Path<String>,
+    upgrade: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+) -> Result<Response, Problem> {
+    let live = state
+        .live
+        .get(&id)
+        .ok_or_else(|| Problem::not_found("open session", &id))?;
+    let upgrade = upgrade.map_err(|e| {
+        Problem::new(
+            StatusCode::UPGRADE_REQUIRED,
+            "websocket-required",
+            format!("this route is a WebSocket: {}", e.body_text()),
+        )
+    })?;
+    let Ok(permit) = state.sessions.clone().try_acquire_owned() else {
+        let mut response = Problem::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "too-many-sessions",
+            format!(
+                "the server holds its limit of {} sessions and watchers (HANDOVER_MAX_SESSIONS)",
+                state.config.max_sessions
+            ),
+        )
+        .into_response();
+        response
+            .headers_mut()
+            .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
+        return Ok(response);
+    };
+    let state: Arc<AppState> = state.0.clone();
+    Ok(upgrade
+        .max_message_size(super::protocol::MAX_MESSAGE_BYTES)
+        .on_upgrade(move |socket| async move {
+            let _permit = permit;
+            serve_watcher(socket, live, state).await;
+        }))
+}
+
+async fn serve_watcher(socket: WebSocket, live: Arc<LiveSession>, state: Arc<AppState>) {
+    // Subscribe before the first frame so that nothing sent in between is missed.
+    let mut frames = live.tap.subscribe();
+    let (mut sink, mut incoming) = socket.split();
+    let hello = Watching {
+        kind: "watching",
+        session: &live.id,
+        model: &live.model,
+        conditions: &live.conditions,
+        decision: &live.decision,
+        samples: live.samples.load(Ordering::Relaxed),
+    };
+    let Ok(text) = serde_json::to_string(&hello) else {
+        return;
+    };
+    if sink.send(Message::Text(text.into())).await.is_err() {
+        return;
+    }
+    drop(live);
+    let mut shutdown = state.shutdown.subscribe();
+    let (code, reason) = loop {
+        tokio::select! {
+            changed = shutdown.changed() => {
+                if changed.is_err() || *shutdown.borrow_and_update() {
+                    break (close::GOING_AWAY, "server shutting down");
+                }
+            }
+            frame = frames.recv() => {
+                let text: String = match frame {
+                    Ok(text) => text.as_ref().to_owned(),
+                    Err(broadcast::error::RecvError::Lagged(n)) => {
+                        format!(r#"{{"type":"lagged","skipped":{n}}}"#)
+                    }
+                    Err(broadcast::error::RecvError::Closed) => break (close::NORMAL, "the session ended"),
+                };
+                if sink.send(Message::Text(text.into())).await.is_err() {
+                    return;
+                }
+            }
+            message = incoming.next() => match message {
+                None | Some(Err(_) | Ok(Message::Close(_))) => return,
+                Some(Ok(_)) => {}
+            },
+        }
+    };
+    let _ = sink
+        .send(Message::Close(Some(CloseFrame {
+            code,
+            reason: reason.into(),
+        })))
+        .await;
+}
