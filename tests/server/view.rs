@@ -107,7 +107,9 @@ async fn one_trajectory_of_a_stored_set_is_served_for_replay() {
 /// Headless Chromium replays a synthetic trajectory through the page against a live server,
 /// waits for the nomination marker, and reports what the page drew; the nominated condition
 /// must be the one the server's own classifier (`POST /predict`, same model and trajectory)
-/// nominates, and the trajectory's true condition.
+/// nominates, and the trajectory's true condition. A second page watches that session and
+/// must show the same nomination; then the first page replays the same trajectory from a local
+/// file as fast as the session allows.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_replay_in_chromium_plots_the_nominated_condition() {
     let dir = demo_dir();
@@ -137,12 +139,18 @@ async fn a_replay_in_chromium_plots_the_nominated_condition() {
         "run `npm ci --prefix tests/view` (and install Debian's chromium) for this test"
     );
     let _ = std::fs::remove_file(SCREENSHOT);
+    let local = tempfile::NamedTempFile::new().expect("temp file");
+    let one =
+        json!({ "conditions": [{ "label": label, "trajectories": [{ "samples": samples }] }] });
+    std::fs::write(local.path(), one.to_string()).expect("write local file");
     let output = tokio::process::Command::new("node")
         .arg(script)
         .args(["--url", &server.base])
         .args(["--model", "demo", "--training-set", &set])
         .args(["--index", &index.to_string(), "--speed", "1"])
         .args(["--screenshot", SCREENSHOT])
+        .arg("--local-file")
+        .arg(local.path())
         .output()
         .await
         .expect("node runs");
@@ -152,8 +160,9 @@ async fn a_replay_in_chromium_plots_the_nominated_condition() {
         "{stdout}\n{}",
         String::from_utf8_lossy(&output.stderr)
     );
-    let page: Value = serde_json::from_str(stdout.trim()).expect("the script prints JSON");
-    assert_eq!(page["errors"], json!([]), "no script errors: {page}");
+    let out: Value = serde_json::from_str(stdout.trim()).expect("the script prints JSON");
+    assert_eq!(out["errors"], json!([]), "no script errors: {out}");
+    let page = &out["replay"];
     assert_eq!(page["nomination"], label.as_str(), "{page}");
     assert_eq!(page["highlighted"], json!([label]), "{page}");
     assert_eq!(page["final"], label.as_str(), "{page}");
@@ -181,6 +190,37 @@ async fn a_replay_in_chromium_plots_the_nominated_condition() {
         assert_eq!(page["predicted"][view], true, "{view}: {page}");
         assert_eq!(page["final_pose"][view], true, "{view}: {page}");
     }
+
+    // The watching page joined the same session late and drew the same nomination from the
+    // copied frames and samples.
+    let watch = &out["watch"];
+    assert_eq!(watch["nomination"], label.as_str(), "{watch}");
+    assert_eq!(watch["highlighted"], json!([label]), "{watch}");
+    assert_eq!(watch["final"], label.as_str(), "{watch}");
+    let watched = watch["observed_points"].as_u64().expect("points") as usize;
+    assert!(
+        watched > 0 && watched <= samples.len(),
+        "the watcher saw the samples after it joined: {watch}"
+    );
+    assert!(
+        watch["status"]
+            .as_str()
+            .expect("status")
+            .contains("Session over (the session ended)"),
+        "{watch}"
+    );
+
+    // The same trajectory from a local file, as fast as allowed: the same answer.
+    let local = &out["local"];
+    assert_eq!(local["nomination"], label.as_str(), "{local}");
+    assert_eq!(local["observed_points"], samples.len(), "{local}");
+    assert!(
+        local["status"]
+            .as_str()
+            .expect("status")
+            .starts_with("Replay finished"),
+        "{local}"
+    );
     let png = std::fs::read(SCREENSHOT).expect("screenshot saved");
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     server.stop().await;

@@ -9,8 +9,11 @@ const PALETTE = ["#0b6bcb", "#d9480f", "#2b8a3e", "#ae3ec9", "#c92a2a", "#1098ad
                  "#e67700", "#5c940d", "#862e9c", "#495057"];
 // Samples sent but not yet answered, at most: keeps the replay within the session's buffers.
 const MAX_IN_FLIGHT = 500;
-// Share of the server's per-session sample rate limit a replay may use.
+// Share of the server's per-session sample rate limit a replay may use, and the burst it may
+// send at once (a share of one second's worth): together at most 0.99 of the limit in any
+// one-second window, even after the tab was throttled.
 const RATE_SHARE = 0.9;
+const BURST_SHARE = 0.09;
 // After the last answer, how long the replay waits for a late prediction before closing.
 const LINGER_MS = 1500;
 
@@ -99,8 +102,8 @@ function onFrame(msg) {
       run.step = msg.step;
       for (const [label, p] of Object.entries(msg.probabilities)) run.series.get(label)?.push([msg.t, p]);
       if (replay) {
-        replay.answered = msg.step;
-        const s = replay.samples[msg.step - 1];
+        // Replies come in the order samples were sent: this one answers the next sample.
+        const s = replay.samples[replay.answered++];
         if (s) run.observed.push(s.position);
         replay.maybeFinish();
       }
@@ -125,6 +128,12 @@ function onFrame(msg) {
       break;
     case "error":
       setStatus("error", `Session error ${msg.code}${msg.step ? ` at step ${msg.step}` : ""}: ${msg.message}`);
+      // Only a local file can hold a bad sample (stored sets were validated on upload); the
+      // replay stops rather than draw a path the server did not see.
+      if (replay && msg.code === "invalid-sample") {
+        stop();
+        setStatus("error", `The server refused sample ${msg.step} (${msg.field}): ${msg.message}. Check the file with \`handover validate\`.`);
+      }
       break;
     case "lagged":
       setStatus("streaming", `This page fell behind and skipped ${msg.skipped} frames.`);
@@ -163,25 +172,35 @@ class Replay {
     this.next = 0;
     this.answered = 0;
     this.timer = null;
-    this.rateCap = Infinity;
+    this.rate = Infinity;     // samples per second allowed
+    this.tokens = Infinity;   // samples that may be sent now
   }
   describe() {
     return `${this.id} (${this.condition}, ${this.samples.length} samples)`;
   }
   begin(hello) {
-    if (hello.max_messages_per_s > 0) this.rateCap = hello.max_messages_per_s * RATE_SHARE;
+    if (hello.max_messages_per_s > 0) {
+      this.rate = hello.max_messages_per_s * RATE_SHARE;
+      this.burst = Math.max(1, Math.floor(hello.max_messages_per_s * BURST_SHARE));
+      this.tokens = this.burst;
+    }
     this.wallStart = performance.now();
+    this.lastPump = this.wallStart;
     this.pump();
   }
   pump() {
     this.timer = null;
     if (!socket || socket.readyState !== WebSocket.OPEN) return;
-    const elapsed = (performance.now() - this.wallStart) / 1000;
+    const now = performance.now();
+    const elapsed = (now - this.wallStart) / 1000;
+    // A token bucket: at most `rate` per second, at most `burst` at once.
+    if (Number.isFinite(this.rate)) this.tokens = Math.min(this.burst, this.tokens + ((now - this.lastPump) / 1000) * this.rate);
+    this.lastPump = now;
     const tDue = this.samples[0].t + elapsed * this.speed;
-    const nDue = Math.floor(elapsed * this.rateCap) + 1;
     let end = this.next;
-    while (end < this.samples.length && this.samples[end].t <= tDue && end < nDue
+    while (end < this.samples.length && this.samples[end].t <= tDue && end - this.next < this.tokens
            && end - this.answered < MAX_IN_FLIGHT && end - this.next < 1000) end++;
+    this.tokens -= end - this.next;
     if (end > this.next) {
       const batch = this.samples.slice(this.next, end);
       socket.send(JSON.stringify(batch.length === 1 ? batch[0] : { samples: batch }));
@@ -216,7 +235,9 @@ async function startReplay() {
   stop();
   document.body.dataset.replay = "running";
   try {
-    const trajectory = await api.get(`v1/training-sets/${encodeURIComponent(set)}/trajectories/${index}`);
+    const trajectory = set === LOCAL
+      ? localTrajectories[Number(index)]
+      : await api.get(`v1/training-sets/${encodeURIComponent(set)}/trajectories/${index}`);
     replay = new Replay(trajectory, Number($("speed").value));
     connect(`v1/models/${encodeURIComponent(model)}/stream`);
   } catch (e) {
@@ -511,6 +532,23 @@ function option(select, value, text) {
 }
 
 let trainingSets = [];
+// A training-set JSON file (SPEC 4 form) read in the browser: its trajectories, flattened.
+const LOCAL = "local-file";
+let localTrajectories = [];
+let localName = null;
+
+async function readLocalFile(file) {
+  const doc = JSON.parse(await file.text());
+  if (!Array.isArray(doc?.conditions)) throw new Error(`${file.name}: not a training-set document (no "conditions" list)`);
+  localTrajectories = doc.conditions.flatMap((c, ci) => (c.trajectories ?? []).map((tr, k) => {
+    if (!Array.isArray(tr.samples) || !tr.samples.length) throw new Error(`${file.name}: /conditions/${ci}/trajectories/${k} has no samples`);
+    return { condition: c.label, id: tr.id ?? `${c.label}-${k + 1}`, samples: tr.samples, k };
+  }));
+  localName = file.name;
+  showTrainingSets();
+  $("training-set").value = LOCAL;
+  listTrajectories();
+}
 
 async function loadModels() {
   const models = (await api.get("v1/models")).items.filter((m) => m.status === "ready");
@@ -525,18 +563,30 @@ async function loadModels() {
 
 async function loadTrainingSets() {
   trainingSets = (await api.get("v1/training-sets")).items;
+  showTrainingSets();
   const select = $("training-set");
-  select.replaceChildren();
-  for (const s of trainingSets) option(select, s.id, `${s.name} (${s.id}, ${s.trajectories} trajectories)`);
   const model = ($("model").models ?? []).find((m) => m.id === $("model").value);
   if (model?.training_set && trainingSets.some((s) => s.id === model.training_set)) select.value = model.training_set;
   listTrajectories();
 }
 
+function showTrainingSets() {
+  const select = $("training-set");
+  const keep = select.value;
+  select.replaceChildren();
+  for (const s of trainingSets) option(select, s.id, `${s.name} (${s.id}, ${s.trajectories} trajectories)`);
+  if (localName) option(select, LOCAL, `file ${localName} (${localTrajectories.length} trajectories)`);
+  if ([...select.options].some((o) => o.value === keep)) select.value = keep;
+}
+
 function listTrajectories() {
-  const set = trainingSets.find((s) => s.id === $("training-set").value);
   const select = $("trajectory");
   select.replaceChildren();
+  if ($("training-set").value === LOCAL) {
+    localTrajectories.forEach((tr, i) => option(select, i, `${tr.condition} #${tr.k + 1}`));
+    return;
+  }
+  const set = trainingSets.find((s) => s.id === $("training-set").value);
   if (!set) return;
   let index = 0;
   for (const c of set.conditions) {
@@ -576,6 +626,10 @@ $("token").addEventListener("change", () => {
 });
 $("model").addEventListener("change", () => loadTrainingSets().catch((e) => setStatus("error", e.message)));
 $("training-set").addEventListener("change", listTrajectories);
+$("file").addEventListener("change", (e) => {
+  const file = e.target.files?.[0];
+  if (file) readLocalFile(file).catch((err) => setStatus("error", err.message));
+});
 $("mode").addEventListener("change", showMode);
 $("start").addEventListener("click", startReplay);
 $("watch").addEventListener("click", startWatch);
