@@ -744,7 +744,8 @@ paths:
       description: |
         A read-only WebSocket on another client's session. The first frame is
         `{"type": "watching", "session": "s1", "model": "demo", "conditions": [...], "decision": {...}, "samples": 120}`
-        (`samples`: accepted so far). From then on the watcher gets a copy of every frame the
+        (`samples`: accepted so far), then the current trajectory's `eliminated` and `nominated`
+        events so far and its latest `prediction`, if any. From then on the watcher gets a copy of every frame the
         session sends its client (`probabilities`, `eliminated`, `nominated`, `prediction`,
         `reset`, `settings`, `error`), each accepted sample as
         `{"type": "sample", "step": 121, "t": 0.5, "position": [...], "orientation": [...]}`

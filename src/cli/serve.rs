@@ -38,7 +38,7 @@ pub struct Args {
     /// Origins allowed to call the API from a browser (comma-separated); none by default.
     #[arg(long, env = "HANDOVER_CORS_ORIGINS", value_delimiter = ',')]
     pub cors_origins: Vec<String>,
-    /// Streaming sessions open at once; more get 503 before the upgrade.
+    /// Streaming sessions and watchers open at once; more get 503 before the upgrade.
     #[arg(long, env = "HANDOVER_MAX_SESSIONS", default_value_t = Config::DEFAULT_MAX_SESSIONS)]
     pub max_sessions: usize,
     /// A streaming session without a message for this long is closed (code 4408), seconds.

@@ -19,6 +19,7 @@ pub struct Metrics {
     pub fits_running: AtomicU64,
     pub fits_queued: AtomicU64,
     pub sessions_active: AtomicU64,
+    pub watchers_active: AtomicU64,
     pub sessions_total: AtomicU64,
     pub samples_total: AtomicU64,
 }
@@ -114,6 +115,11 @@ impl Metrics {
                 "handover_sessions_active",
                 "Open streaming sessions.",
                 &self.sessions_active,
+            ),
+            (
+                "handover_watchers_active",
+                "Open watchers of streaming sessions.",
+                &self.watchers_active,
             ),
         ] {
             counter(&mut out, name, help, "gauge");

@@ -61,7 +61,7 @@ pub struct Config {
     pub compute_slots: usize,
     /// Origins allowed by CORS; empty: no CORS headers (`HANDOVER_CORS_ORIGINS`).
     pub cors_origins: Vec<String>,
-    /// Streaming sessions open at once; more get 503 (`HANDOVER_MAX_SESSIONS`).
+    /// Streaming sessions and watchers open at once; more get 503 (`HANDOVER_MAX_SESSIONS`).
     pub max_sessions: usize,
     /// A session without a message for this long is closed (`HANDOVER_SESSION_IDLE_TIMEOUT_S`).
     pub session_idle_timeout: Duration,

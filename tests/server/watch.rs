@@ -68,6 +68,13 @@ async fn a_watcher_gets_every_frame_of_the_session_and_its_samples() {
         server.get("/v1/sessions").await.json()["items"][0]["watchers"],
         1
     );
+    assert!(
+        server
+            .get("/metrics")
+            .await
+            .text()
+            .contains("handover_watchers_active 1")
+    );
 
     let (label, samples) = trajectory(1);
     for chunk in samples.chunks(50) {
@@ -81,6 +88,23 @@ async fn a_watcher_gets_every_frame_of_the_session_and_its_samples() {
         seen += usize::from(m["type"] == "probabilities");
         client_frames.push(m);
     }
+    // A watcher joining now gets this trajectory's events so far and its latest prediction.
+    let mut late = watch(&server, &id).await;
+    let watching = next_json(&mut late).await;
+    assert_eq!(watching["samples"], samples.len());
+    let events: Vec<&Value> = client_frames
+        .iter()
+        .filter(|m| m["type"] == "eliminated" || m["type"] == "nominated")
+        .collect();
+    assert!(events.len() >= 2, "eliminations and a nomination");
+    for event in events {
+        assert_eq!(&next_json(&mut late).await, event);
+    }
+    let prediction = next_json(&mut late).await;
+    assert_eq!(prediction["type"], "prediction", "{prediction}");
+    assert_eq!(prediction["condition"], label.as_str());
+    drop(late);
+
     send(&mut session, &json!({ "type": "reset" })).await;
     let (ack, late) = until(&mut session, "reset").await;
     client_frames.extend(late);

@@ -18,7 +18,7 @@ use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use tokio::time::{Instant, timeout_at};
 
-use super::live::LiveSession;
+use super::live::{Kept, LiveSession};
 use super::protocol::{
     Ack, ClientMessage, ErrorFrame, FrameError, Hello, MAX_BATCH, MAX_MESSAGE_BYTES, Probabilities,
     close, parse,
@@ -103,21 +103,22 @@ where
 {
     /// The live entry, when somebody is watching.
     fn watched(&self) -> Option<&LiveSession> {
-        self.options
-            .live
-            .as_deref()
-            .filter(|l| l.tap.receiver_count() > 0)
-    }
-
-    /// Copies a frame to the watchers (nothing is copied when there are none).
-    fn publish(&self, text: &str) {
-        if let Some(live) = self.watched() {
-            let _ = live.tap.send(Arc::from(text));
-        }
+        self.options.live.as_deref().filter(|l| l.watched())
     }
 
     async fn send_text(&mut self, text: String) -> Result<(), Closed> {
-        self.publish(&text);
+        self.send_frame(text, None).await
+    }
+
+    /// Sends a frame, copying it to the watchers; a `kept` frame is also kept for watchers
+    /// who join later in this trajectory.
+    async fn send_frame(&mut self, text: String, kept: Option<Kept>) -> Result<(), Closed> {
+        if let Some(live) = &self.options.live {
+            match kept {
+                Some(kind) => live.publish_kept(&text, kind),
+                None => live.publish(&text),
+            }
+        }
         self.out
             .send(Outbound::Text(text))
             .await
@@ -149,12 +150,12 @@ where
     }
 
     async fn close(&mut self, code: u16, reason: &str) {
-        if self.watched().is_some()
+        if let Some(live) = self.watched()
             && let Ok(text) = serde_json::to_string(&serde_json::json!({
                 "type": "closed", "code": code, "reason": reason,
             }))
         {
-            self.publish(&text);
+            live.publish(&text);
         }
         let _ = self
             .out
@@ -183,14 +184,14 @@ where
         if let Some(live) = &self.options.live {
             live.samples.fetch_add(1, Ordering::Relaxed);
         }
-        if self.watched().is_some()
+        if let Some(live) = self.watched()
             && let Ok(text) = serde_json::to_string(&ObservedSample {
                 kind: "sample",
                 step,
                 sample,
             })
         {
-            self.publish(&text);
+            live.publish(&text);
         }
         let text = {
             let (probabilities, active) = self.session.probabilities();
@@ -205,7 +206,8 @@ where
         self.send_text(text.map_err(|_| Closed)?).await?;
         let events: Vec<_> = self.session.events().collect();
         for event in &events {
-            self.send(event).await?;
+            let text = serde_json::to_string(event).map_err(|_| Closed)?;
+            self.send_frame(text, Some(Kept::Event)).await?;
         }
         self.maybe_predict();
         Ok(())
@@ -276,6 +278,9 @@ where
             }
             Ok(ClientMessage::Reset) => {
                 self.session.reset();
+                if let Some(live) = &self.options.live {
+                    live.new_trajectory();
+                }
                 self.generation += 1;
                 self.last_rollout = None;
                 if let Some((_, h)) = self.pending.take() {
@@ -384,7 +389,7 @@ pub async fn run<I, O>(
                 let generation = lp.pending.take().map(|(g, _)| g);
                 if let Some(text) = prediction
                     && generation == Some(lp.generation)
-                    && lp.send_text(text).await.is_err()
+                    && lp.send_frame(text, Some(Kept::Prediction)).await.is_err()
                 {
                     break;
                 }

@@ -4,9 +4,13 @@
 //! `{"type": "sample", "step", "t", "position", "orientation"}`, and
 //! `{"type": "closed", "code", "reason"}` when the session ends.
 //!
+//! A watcher that joins mid-trajectory first gets the trajectory's events so far and its latest
+//! prediction, so that it knows what was decided before it came.
+//!
 //! A session publishes to a bounded broadcast channel ([`WATCH_BUFFER`] frames) and never
-//! waits for a watcher: with nobody watching it copies nothing; a watcher that falls behind
-//! gets `{"type": "lagged", "skipped": n}` and continues from the newest frames. Watchers
+//! waits for a watcher: with nobody watching it copies nothing but its (rare) events and
+//! predictions; a watcher that falls behind gets `{"type": "lagged", "skipped": n}` and
+//! continues from the newest frames. Watchers
 //! send nothing (text they send is ignored) and hold a session permit each
 //! (`HANDOVER_MAX_SESSIONS`).
 
@@ -44,7 +48,76 @@ pub struct LiveSession {
     pub decision: DecisionParams,
     /// Samples accepted so far (all trajectories).
     pub samples: AtomicUsize,
-    pub tap: Tap,
+    tap: Tap,
+    /// This trajectory's kept frames, for watchers who join later. Kept frames are published
+    /// under this lock and watchers subscribe under it, so a joining watcher gets each kept
+    /// frame exactly once: from the snapshot or from the channel.
+    kept: Mutex<KeptFrames>,
+}
+
+/// Frames a late watcher needs: the trajectory's events and its latest prediction.
+#[derive(Debug, Default)]
+struct KeptFrames {
+    events: Vec<Arc<str>>,
+    prediction: Option<Arc<str>>,
+}
+
+/// Which kind of kept frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kept {
+    /// `eliminated` / `nominated`: all are kept.
+    Event,
+    /// `prediction`: the latest is kept.
+    Prediction,
+}
+
+impl LiveSession {
+    /// Whether anybody is watching.
+    pub fn watched(&self) -> bool {
+        self.tap.receiver_count() > 0
+    }
+
+    pub fn watchers(&self) -> usize {
+        self.tap.receiver_count()
+    }
+
+    /// Copies a frame to the watchers (nothing is copied when there are none).
+    pub fn publish(&self, text: &str) {
+        if self.watched() {
+            let _ = self.tap.send(Arc::from(text));
+        }
+    }
+
+    /// Keeps a frame for late watchers and copies it to the present ones.
+    pub fn publish_kept(&self, text: &str, kind: Kept) {
+        let frame: Arc<str> = Arc::from(text);
+        let mut kept = self.lock_kept();
+        match kind {
+            Kept::Event => kept.events.push(frame.clone()),
+            Kept::Prediction => kept.prediction = Some(frame.clone()),
+        }
+        if self.watched() {
+            let _ = self.tap.send(frame);
+        }
+    }
+
+    /// A new trajectory: nothing decided yet.
+    pub fn new_trajectory(&self) {
+        *self.lock_kept() = KeptFrames::default();
+    }
+
+    /// A receiver of every frame from now on, and the kept frames from before.
+    fn subscribe(&self) -> (broadcast::Receiver<Arc<str>>, Vec<Arc<str>>) {
+        let kept = self.lock_kept();
+        let receiver = self.tap.subscribe();
+        let mut before = kept.events.clone();
+        before.extend(kept.prediction.clone());
+        (receiver, before)
+    }
+
+    fn lock_kept(&self) -> std::sync::MutexGuard<'_, KeptFrames> {
+        self.kept.lock().unwrap_or_else(PoisonError::into_inner)
+    }
 }
 
 /// The open sessions.
@@ -88,6 +161,7 @@ impl LiveSessions {
             decision,
             samples: AtomicUsize::new(0),
             tap: broadcast::channel(WATCH_BUFFER).0,
+            kept: Mutex::default(),
         });
         self.lock().insert(id, session.clone());
         Registration {
@@ -129,7 +203,7 @@ impl<'a> From<&'a LiveSession> for SessionResource<'a> {
             model: &s.model,
             opened_at: &s.opened_at,
             samples: s.samples.load(Ordering::Relaxed),
-            watchers: s.tap.receiver_count(),
+            watchers: s.watchers(),
             links: Links {
                 watch: format!("/v1/sessions/{}/watch", s.id),
                 model: format!("/v1/models/{}", s.model),
@@ -199,8 +273,15 @@ pub async fn watch(
 }
 
 async fn serve_watcher(socket: WebSocket, live: Arc<LiveSession>, state: Arc<AppState>) {
+    let metrics = state.metrics.clone();
+    metrics.watchers_active.fetch_add(1, Ordering::Relaxed);
+    watch_frames(socket, live, &state).await;
+    metrics.watchers_active.fetch_sub(1, Ordering::Relaxed);
+}
+
+async fn watch_frames(socket: WebSocket, live: Arc<LiveSession>, state: &AppState) {
     // Subscribe before the first frame so that nothing sent in between is missed.
-    let mut frames = live.tap.subscribe();
+    let (mut frames, before) = live.subscribe();
     let (mut sink, mut incoming) = socket.split();
     let hello = Watching {
         kind: "watching",
@@ -215,6 +296,15 @@ async fn serve_watcher(socket: WebSocket, live: Arc<LiveSession>, state: Arc<App
     };
     if sink.send(Message::Text(text.into())).await.is_err() {
         return;
+    }
+    for frame in before {
+        if sink
+            .send(Message::Text(frame.as_ref().into()))
+            .await
+            .is_err()
+        {
+            return;
+        }
     }
     drop(live);
     let mut shutdown = state.shutdown.subscribe();

@@ -110,9 +110,12 @@ function onFrame(msg) {
       break;
     }
     case "eliminated":
+      // A watcher that joined late gets earlier events first: the time axis starts at the first.
+      if (run.t0 === null || msg.t < run.t0) run.t0 = msg.t;
       run.eliminated.set(msg.condition, msg);
       break;
     case "nominated":
+      if (run.t0 === null || msg.t < run.t0) run.t0 = msg.t;
       run.nominated = msg;
       setStatus("nominated", nominationText());
       break;
