@@ -160,7 +160,8 @@ async fn a_watcher_learns_why_the_server_closed_the_session() {
     let dir = demo_dir();
     let server = TestServer::start_with(Config {
         models_dir: dir.path().to_path_buf(),
-        session_idle_timeout: Duration::from_millis(600),
+        session_idle_timeout: Duration::from_millis(2000),
+        max_sessions: 2,
         ..test_config()
     })
     .await;
@@ -176,6 +177,15 @@ async fn a_watcher_learns_why_the_server_closed_the_session() {
         .problem(426, "websocket-required");
     let mut watcher = watch(&server, &id).await;
     assert_eq!(next_json(&mut watcher).await["type"], "watching");
+    // Watchers count against --max-sessions: the session and this watcher hold both slots.
+    let url = format!(
+        "{}/v1/sessions/{id}/watch",
+        server.base.replace("http://", "ws://")
+    );
+    match tokio_tungstenite::connect_async(url).await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 503),
+        other => panic!("expected 503, got {other:?}"),
+    }
     // Text from a watcher is ignored, not an error.
     watcher
         .send(Message::Text("hello".into()))

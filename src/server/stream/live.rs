@@ -19,9 +19,9 @@ use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use axum::extract::Path;
-use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
-use axum::http::{HeaderValue, StatusCode, header};
-use axum::response::{IntoResponse, Response};
+use axum::extract::ws::{CloseFrame, Message, WebSocket};
+use axum::http::StatusCode;
+use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
 use serde::Serialize;
 use tokio::sync::broadcast;
@@ -235,33 +235,16 @@ struct Watching<'a> {
 pub async fn watch(
     state: AppStateRef,
     Path(id): Path<String>,
-    upgrade: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+    upgrade: super::UpgradeRequest,
 ) -> Result<Response, Problem> {
     let live = state
         .live
         .get(&id)
         .ok_or_else(|| Problem::not_found("open session", &id))?;
-    let upgrade = upgrade.map_err(|e| {
-        Problem::new(
-            StatusCode::UPGRADE_REQUIRED,
-            "websocket-required",
-            format!("this route is a WebSocket: {}", e.body_text()),
-        )
-    })?;
-    let Ok(permit) = state.sessions.clone().try_acquire_owned() else {
-        let mut response = Problem::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "too-many-sessions",
-            format!(
-                "the server holds its limit of {} sessions and watchers (HANDOVER_MAX_SESSIONS)",
-                state.config.max_sessions
-            ),
-        )
-        .into_response();
-        response
-            .headers_mut()
-            .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
-        return Ok(response);
+    let upgrade = super::require_upgrade(upgrade)?;
+    let permit = match super::session_permit(&state) {
+        Ok(permit) => permit,
+        Err(refused) => return Ok(refused),
     };
     let state: Arc<AppState> = state.0.clone();
     Ok(upgrade

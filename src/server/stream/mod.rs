@@ -15,6 +15,7 @@ use axum::extract::{Path, Query};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use futures_util::{SinkExt, StreamExt};
+use tokio::sync::OwnedSemaphorePermit;
 
 use super::AppState;
 use super::problem::Problem;
@@ -30,7 +31,7 @@ pub async fn handler(
     state: AppStateRef,
     Path(id): Path<String>,
     query: Result<Query<DecisionOverrides>, QueryRejection>,
-    upgrade: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+    upgrade: UpgradeRequest,
 ) -> Result<Response, Problem> {
     let Query(overrides) = query.map_err(Problem::from)?;
     let ready = find_ready(&state, &id)?;
@@ -40,27 +41,10 @@ pub async fn handler(
         .decision
         .with(&overrides)
         .map_err(|e| Problem::invalid_param("?", e))?;
-    let upgrade = upgrade.map_err(|e| {
-        Problem::new(
-            StatusCode::UPGRADE_REQUIRED,
-            "websocket-required",
-            format!("this route is a WebSocket: {}", e.body_text()),
-        )
-    })?;
-    let Ok(permit) = state.sessions.clone().try_acquire_owned() else {
-        let mut response = Problem::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "too-many-sessions",
-            format!(
-                "the server holds its limit of {} sessions (HANDOVER_MAX_SESSIONS)",
-                state.config.max_sessions
-            ),
-        )
-        .into_response();
-        response
-            .headers_mut()
-            .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
-        return Ok(response);
+    let upgrade = require_upgrade(upgrade)?;
+    let permit = match session_permit(&state) {
+        Ok(permit) => permit,
+        Err(refused) => return Ok(refused),
     };
     let registration = state.live.register(&id, ready.model.labels(), params);
     let options = SessionOptions {
@@ -82,6 +66,39 @@ pub async fn handler(
             let _listed = registration;
             serve_socket(socket, ready, options, state).await;
         }))
+}
+
+type UpgradeRequest =
+    Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>;
+
+/// 426 for a request that is not a WebSocket upgrade.
+fn require_upgrade(upgrade: UpgradeRequest) -> Result<WebSocketUpgrade, Problem> {
+    upgrade.map_err(|e| {
+        Problem::new(
+            StatusCode::UPGRADE_REQUIRED,
+            "websocket-required",
+            format!("this route is a WebSocket: {}", e.body_text()),
+        )
+    })
+}
+
+/// One of the `HANDOVER_MAX_SESSIONS` permits (sessions and watchers), or the 503 to answer.
+fn session_permit(state: &AppStateRef) -> Result<OwnedSemaphorePermit, Response> {
+    state.sessions.clone().try_acquire_owned().map_err(|_| {
+        let mut response = Problem::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "too-many-sessions",
+            format!(
+                "the server holds its limit of {} sessions and watchers (HANDOVER_MAX_SESSIONS)",
+                state.config.max_sessions
+            ),
+        )
+        .into_response();
+        response
+            .headers_mut()
+            .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
+        response
+    })
 }
 
 async fn serve_socket(
