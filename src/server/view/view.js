@@ -86,7 +86,7 @@ function onFrame(msg) {
       run = newRun(msg.conditions, "replay");
       run.session = msg.session_id;
       if (replay) replay.begin(msg);
-      setStatus("streaming", `Session ${msg.session_id ?? ""} on ${msg.model}: replaying ${replay.describe()}…`);
+      setStatus("streaming", `Session ${msg.session_id ?? ""} on ${msg.model}${replay ? `: replaying ${replay.describe()}` : ""}…`);
       break;
     case "watching":
       run = newRun(msg.conditions, "watch");
@@ -258,7 +258,9 @@ function startWatch() {
 function connect(path) {
   const ws = api.socket(path);
   socket = ws;
+  let opened = false;
   $("stop").disabled = false;
+  ws.onopen = () => { opened = true; };
   ws.onmessage = (e) => {
     if (ws !== socket) return;
     try { onFrame(JSON.parse(e.data)); } catch (err) { setStatus("error", `Bad frame: ${err.message}`); }
@@ -267,15 +269,16 @@ function connect(path) {
     if (ws !== socket) return;
     socket = null;
     $("stop").disabled = true;
-    if (replay && replay.answered < replay.samples.length) {
+    if (!opened) {
+      // The browser does not say why an upgrade was refused; these are the server's reasons.
+      setStatus("error", `Could not open ${path}: unknown id, model not ready, the server at its session limit, or a token needed.`);
+      document.body.dataset.replay = "failed";
+    } else if (replay && replay.answered < replay.samples.length) {
       setStatus("error", `The session closed before the replay ended (${e.code}${e.reason ? `: ${e.reason}` : ""}).`);
     } else if (!replay) {
       const why = e.reason || (e.code === 1006 ? "connection lost or refused" : `code ${e.code}`);
       setStatus(run?.nominated ? "nominated" : "done", `${run?.nominated ? nominationText() + " " : ""}Session over (${why}).`);
     }
-  };
-  ws.onerror = () => {
-    if (ws === socket) setStatus("error", `Could not open ${path} (unknown id, not ready, or a token is needed).`);
   };
 }
 
