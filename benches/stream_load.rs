@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! cargo bench --bench stream_load -- [--sessions 10,20,50,100,200,500] [--seconds 10]
-//!     [--warmup 2] [--model paper|demo|FILE.model.json] [--query warmup=1000000]
+//!     [--warmup 2] [--model paper|demo|FILE.model.json] [--query warmup=1000000] [--watchers 0]
 //! ```
 //!
 //! The real server runs as a child process (`handover serve`, the binary Cargo built for this
@@ -34,6 +34,11 @@
 //!   (the machine has 2: 200 % is everything), and the server's thread count at the end;
 //! - errors (`error` frames), close frames from the server and failed connects.
 //!
+//! `--watchers W` opens W watchers (`GET /v1/sessions/{id}/watch`) on every session as soon as
+//! its `session` message names it; each reads everything it is sent. The sessions' latency is
+//! measured as without them; the watchers' received frames and skipped (`lagged`) frames are
+//! reported under the row.
+//!
 //! `--query` is appended to the stream URL: `--query warmup=1000000` holds the decision rules
 //! off, so nothing is eliminated or nominated and no rollout runs: every sample searches all
 //! conditions (the classifier's worst case) and the run measures the per-sample path alone.
@@ -41,15 +46,17 @@
 //! Both the generator and the server run on the same machine: the generator's CPU is CPU the
 //! server does not get. The server's `warn`/`error` log lines are counted and shown.
 //!
-//! Run without `--bench` (as `cargo test --all-targets` does) it streams two sessions on the
-//! demo model for one second, as a quick check that the endpoint answers every sample.
+//! Run without `--bench` (as `cargo test --all-targets` does) it streams two sessions, each
+//! with one watcher, on the demo model for one second, as a quick check that the endpoint
+//! answers every sample and the watchers get copies.
 
 use std::collections::VecDeque;
 use std::io::Write;
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use futures_util::{SinkExt, StreamExt};
@@ -77,13 +84,15 @@ struct Options {
     model: String,
     /// Query string of the stream URL (decision-parameter overrides), without `?`.
     query: Option<String>,
+    /// Watchers per session.
+    watchers: usize,
     quick: bool,
 }
 
 fn usage() -> ! {
     eprintln!(
         "usage: cargo bench --bench stream_load -- [--sessions 10,20,50,100,200,500] [--seconds 10] \
-         [--warmup 2] [--model paper|demo|FILE.model.json] [--query warmup=1000000]"
+         [--warmup 2] [--model paper|demo|FILE.model.json] [--query warmup=1000000] [--watchers 0]"
     );
     std::process::exit(2)
 }
@@ -97,10 +106,12 @@ fn options() -> Options {
         warmup: 2.0,
         model: "paper".into(),
         query: None,
+        watchers: 0,
         quick,
     };
     if quick {
         o.sessions = vec![2];
+        o.watchers = 1;
         o.seconds = 1.0;
         o.warmup = 0.0;
         o.model = "demo".into();
@@ -133,6 +144,7 @@ fn options() -> Options {
             "--warmup" => o.warmup = value().parse().unwrap_or_else(|_| usage()),
             "--model" => o.model = value(),
             "--query" => o.query = Some(value()),
+            "--watchers" => o.watchers = value().parse().unwrap_or_else(|_| usage()),
             _ => usage(),
         }
     }
@@ -395,6 +407,60 @@ struct Reply<'a> {
     #[serde(rename = "type", borrow)]
     kind: &'a str,
     step: Option<usize>,
+    #[serde(borrow)]
+    session_id: Option<&'a str>,
+}
+
+/// What the watchers of one load level saw, over all sessions.
+#[derive(Debug, Default)]
+struct WatchStats {
+    connected: AtomicU64,
+    failed: AtomicU64,
+    /// Frames received in the measured window.
+    frames_in_window: AtomicU64,
+    /// Frames the server skipped for lagging watchers (`lagged` messages).
+    skipped: AtomicU64,
+    /// Watchers closed by the server with 1000 when their session ended.
+    closed_normally: AtomicU64,
+}
+
+#[derive(Deserialize)]
+struct Lagged {
+    skipped: Option<u64>,
+}
+
+/// One watcher: reads everything until the server closes it.
+async fn watcher(url: String, window: (Instant, Instant), stats: Arc<WatchStats>) {
+    let Ok((mut ws, _)) = tokio_tungstenite::connect_async_with_config(url, None, true).await
+    else {
+        stats.failed.fetch_add(1, Ordering::Relaxed);
+        return;
+    };
+    stats.connected.fetch_add(1, Ordering::Relaxed);
+    while let Some(Ok(message)) = ws.next().await {
+        match message {
+            Message::Text(t) => {
+                let now = Instant::now();
+                if now >= window.0 && now < window.1 {
+                    stats.frames_in_window.fetch_add(1, Ordering::Relaxed);
+                }
+                if t.as_str().starts_with(r#"{"type":"lagged""#)
+                    && let Ok(l) = serde_json::from_str::<Lagged>(t.as_str())
+                {
+                    stats
+                        .skipped
+                        .fetch_add(l.skipped.unwrap_or(0), Ordering::Relaxed);
+                }
+            }
+            Message::Close(frame) => {
+                if frame.is_some_and(|f| u16::from(f.code) == 1000) {
+                    stats.closed_normally.fetch_add(1, Ordering::Relaxed);
+                }
+                break;
+            }
+            _ => {}
+        }
+    }
 }
 
 struct Plan {
@@ -403,6 +469,11 @@ struct Plan {
     /// First tick of every session; each adds its phase.
     start: Instant,
     window: (Instant, Instant),
+    /// `ws://host:port`, for the watch URLs.
+    base: String,
+    watchers: usize,
+    watch_stats: Arc<WatchStats>,
+    watch_tasks: Mutex<Vec<tokio::task::JoinHandle<()>>>,
 }
 
 async fn session(plan: Arc<Plan>, index: usize, n: usize) -> SessionStats {
@@ -513,6 +584,15 @@ async fn session(plan: Arc<Plan>, index: usize, n: usize) -> SessionStats {
                         }
                     }
                     "prediction" => stats.predictions += 1,
+                    "session" => {
+                        if let Some(id) = reply.session_id {
+                            let url = format!("{}/v1/sessions/{id}/watch", plan.base);
+                            let mut tasks = plan.watch_tasks.lock().unwrap_or_else(|e| e.into_inner());
+                            for _ in 0..plan.watchers {
+                                tasks.push(tokio::spawn(watcher(url.clone(), plan.window, plan.watch_stats.clone())));
+                            }
+                        }
+                    }
                     "nominated" | "eliminated" => stats.events += 1,
                     _ => {}
                 }
@@ -554,6 +634,12 @@ struct Level {
     server_cpu: Option<f64>,
     client_cpu: Option<f64>,
     server_threads: Option<usize>,
+    watchers: usize,
+    watchers_connected: u64,
+    watchers_failed: u64,
+    watcher_frames_per_s: f64,
+    watcher_skipped: u64,
+    watchers_closed_normally: u64,
 }
 
 fn quantile(sorted: &[u64], q: f64) -> u64 {
@@ -585,6 +671,10 @@ fn run_level(
         trajectories: trajectories.clone(),
         start,
         window: (window_start, window_end),
+        base: format!("ws://127.0.0.1:{}", server.port),
+        watchers: o.watchers,
+        watch_stats: Arc::default(),
+        watch_tasks: Mutex::default(),
     });
     let server_pid = server.pid().to_string();
     let results = rt.block_on(async {
@@ -600,6 +690,12 @@ fn run_level(
         let mut all = Vec::with_capacity(n);
         for t in tasks {
             all.push(t.await.expect("session task"));
+        }
+        // Watchers end when their sessions do.
+        let watch_tasks =
+            std::mem::take(&mut *plan.watch_tasks.lock().unwrap_or_else(|e| e.into_inner()));
+        for t in watch_tasks {
+            let _ = tokio::time::timeout(Duration::from_secs(10), t).await;
         }
         (all, before, after, threads)
     });
@@ -639,6 +735,13 @@ fn run_level(
         server_cpu: pct(before.0, after.0),
         client_cpu: pct(before.1, after.1),
         server_threads,
+        watchers: o.watchers,
+        watchers_connected: plan.watch_stats.connected.load(Ordering::Relaxed),
+        watchers_failed: plan.watch_stats.failed.load(Ordering::Relaxed),
+        watcher_frames_per_s: plan.watch_stats.frames_in_window.load(Ordering::Relaxed) as f64
+            / o.seconds,
+        watcher_skipped: plan.watch_stats.skipped.load(Ordering::Relaxed),
+        watchers_closed_normally: plan.watch_stats.closed_normally.load(Ordering::Relaxed),
     }
 }
 
@@ -666,6 +769,17 @@ fn print_level(l: &Level) {
         cpu(l.client_cpu),
         l.server_threads.map_or("-".into(), |t| t.to_string()),
     );
+    if l.watchers > 0 {
+        println!(
+            "  watchers: {} per session, {} connected, {} failed; {:.0} frames/s received, {} skipped (lagged); {} closed with 1000 when their session ended",
+            l.watchers,
+            l.watchers_connected,
+            l.watchers_failed,
+            l.watcher_frames_per_s,
+            l.watcher_skipped,
+            l.watchers_closed_normally
+        );
+    }
     if l.connected < l.sessions {
         let first = l.connect_failures.first().cloned().unwrap_or_default();
         println!(
@@ -720,6 +834,16 @@ fn main() {
         assert!(
             l.closes.is_empty(),
             "no session closed by the server: {l:?}"
+        );
+        // Each watcher gets at least a sample and a probabilities frame per reply.
+        assert_eq!(l.watchers_connected, 2, "watchers connect: {l:?}");
+        assert!(
+            l.watcher_frames_per_s * o.seconds >= 2.0 * l.measured as f64,
+            "watchers get copies: {l:?}"
+        );
+        assert_eq!(
+            l.watchers_closed_normally, 2,
+            "watchers are closed with 1000: {l:?}"
         );
         println!(
             "stream_load quick check: {} sessions, {} replies, p99 {:.2} ms (run with --bench to measure)",
