@@ -663,7 +663,8 @@ paths:
 
         **Backpressure**: the session reads the next message only after its replies to the
         previous one are written; a client that does not read its replies stops being read
-        (bounded buffers, nothing dropped).
+        (bounded buffers, nothing dropped). A client that takes no frame for the idle timeout
+        is disconnected (no close frame: none could reach it).
       parameters:
         - $ref: '#/components/parameters/Warmup'
         - $ref: '#/components/parameters/ThetaElim'

@@ -417,3 +417,53 @@ async fn the_health_command_tells_a_live_server_from_a_stopped_one() {
     server.stop().await;
     assert_eq!(health(addr).await, Some(1));
 }
+
+/// A client that sends but never reads: once the server's buffers to it are full, its session
+/// waits on a write; after the idle timeout the server drops the connection and frees the slot.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_never_reads_is_disconnected_after_the_idle_timeout() {
+    let dir = demo_dir();
+    let server = TestServer::start_with(Config {
+        models_dir: dir.path().to_path_buf(),
+        session_idle_timeout: Duration::from_secs(1),
+        max_messages_per_s: 0,
+        ..test_config()
+    })
+    .await;
+    let mut socket = connect(&server, "").await;
+    let (_, samples) = trajectory(1);
+    // Batches of the trajectory again and again, replies never read; the sends stall once the
+    // server stops reading, so they run in their own task.
+    let flood = tokio::spawn(async move {
+        for _ in 0..400 {
+            if socket
+                .send(Message::Text(
+                    json!({ "samples": samples }).to_string().into(),
+                ))
+                .await
+                .is_err()
+            {
+                break;
+            }
+        }
+        socket
+    });
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    let mut seen_open = false;
+    loop {
+        let open = server.get("/v1/sessions").await.json()["items"]
+            .as_array()
+            .map_or(0, Vec::len);
+        seen_open |= open == 1;
+        if seen_open && open == 0 {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the session of a client that never reads is still open after 30 s"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    flood.abort();
+    server.stop().await;
+}

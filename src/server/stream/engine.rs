@@ -7,7 +7,9 @@
 //!
 //! Backpressure: the loop awaits every send before reading the next message, so a client that
 //! does not read its replies stops being read; nothing queues in the server beyond the
-//! transport's bounded write buffer and one rollout.
+//! transport's bounded write buffer and one rollout. A send that waits longer than the idle
+//! timeout ends the session: a client that reads nothing cannot hold its slot forever (no
+//! close frame can reach it, so the connection is just dropped).
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -119,10 +121,23 @@ where
                 None => live.publish(&text),
             }
         }
-        self.out
-            .send(Outbound::Text(text))
-            .await
-            .map_err(|_| Closed)
+        self.write(Outbound::Text(text)).await
+    }
+
+    /// One frame to the transport, within the idle timeout.
+    async fn write(&mut self, frame: Outbound) -> Result<(), Closed> {
+        match tokio::time::timeout(self.options.idle_timeout, self.out.send(frame)).await {
+            Ok(Ok(())) => Ok(()),
+            Ok(Err(_)) => Err(Closed),
+            Err(_) => {
+                tracing::warn!(
+                    model = %self.options.model_id,
+                    "session dropped: the client took no frame for {} s",
+                    self.options.idle_timeout.as_secs_f64()
+                );
+                Err(Closed)
+            }
+        }
     }
 
     async fn send<T: serde::Serialize>(&mut self, value: &T) -> Result<(), Closed> {
@@ -158,8 +173,7 @@ where
             live.publish(&text);
         }
         let _ = self
-            .out
-            .send(Outbound::Close {
+            .write(Outbound::Close {
                 code,
                 reason: reason.to_string(),
             })
@@ -568,6 +582,51 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    /// A client that takes the `session` message and then nothing: the next send times out
+    /// after the idle timeout and the session ends, although the client keeps sending.
+    #[tokio::test(start_paused = true)]
+    async fn a_client_that_reads_nothing_is_dropped_after_the_idle_timeout() {
+        let (model, samples) = model();
+        let (_tx, rx) = watch::channel(false);
+        let taken = Arc::new(Mutex::new(0usize));
+        let sink = futures_util::sink::unfold(taken.clone(), |taken, _o: Outbound| async move {
+            let first = {
+                let mut n = taken.lock().expect("lock");
+                *n += 1;
+                *n == 1
+            };
+            if !first {
+                std::future::pending::<()>().await;
+            }
+            Ok::<_, Infallible>(taken)
+        });
+        let frames = samples
+            .iter()
+            .map(|s| Inbound::Text(serde_json::to_string(s).expect("encode")));
+        let incoming = Box::pin(stream::iter(frames).chain(stream::pending()));
+        let metrics = Metrics::default();
+        let options = options(&model);
+        let started = Instant::now();
+        let session = run(
+            incoming,
+            Box::pin(sink),
+            model,
+            options.clone(),
+            &metrics,
+            rx,
+        );
+        tokio::time::timeout(4 * options.idle_timeout, session)
+            .await
+            .expect("the session ends although its client reads nothing");
+        let waited = started.elapsed();
+        assert!(
+            waited >= options.idle_timeout && waited < 2 * options.idle_timeout,
+            "{waited:?}"
+        );
+        // The hello, then the first reply that never went out.
+        assert_eq!(*taken.lock().expect("lock"), 2);
     }
 
     #[tokio::test(start_paused = true)]

@@ -266,6 +266,14 @@ async fn watch_frames(socket: WebSocket, live: Arc<LiveSession>, state: &AppStat
     // Subscribe before the first frame so that nothing sent in between is missed.
     let (mut frames, before) = live.subscribe();
     let (mut sink, mut incoming) = socket.split();
+    // A watcher that takes no frame for the idle timeout is dropped, as a session's client is.
+    let limit = state.config.session_idle_timeout;
+    let mut send = async move |message: Message| {
+        matches!(
+            tokio::time::timeout(limit, sink.send(message)).await,
+            Ok(Ok(()))
+        )
+    };
     let hello = Watching {
         kind: "watching",
         session: &live.id,
@@ -277,15 +285,11 @@ async fn watch_frames(socket: WebSocket, live: Arc<LiveSession>, state: &AppStat
     let Ok(text) = serde_json::to_string(&hello) else {
         return;
     };
-    if sink.send(Message::Text(text.into())).await.is_err() {
+    if !send(Message::Text(text.into())).await {
         return;
     }
     for frame in before {
-        if sink
-            .send(Message::Text(frame.as_ref().into()))
-            .await
-            .is_err()
-        {
+        if !send(Message::Text(frame.as_ref().into())).await {
             return;
         }
     }
@@ -306,7 +310,7 @@ async fn watch_frames(socket: WebSocket, live: Arc<LiveSession>, state: &AppStat
                     }
                     Err(broadcast::error::RecvError::Closed) => break (close::NORMAL, "the session ended"),
                 };
-                if sink.send(Message::Text(text.into())).await.is_err() {
+                if !send(Message::Text(text.into())).await {
                     return;
                 }
             }
@@ -316,10 +320,9 @@ async fn watch_frames(socket: WebSocket, live: Arc<LiveSession>, state: &AppStat
             },
         }
     };
-    let _ = sink
-        .send(Message::Close(Some(CloseFrame {
-            code,
-            reason: reason.into(),
-        })))
-        .await;
+    let _ = send(Message::Close(Some(CloseFrame {
+        code,
+        reason: reason.into(),
+    })))
+    .await;
 }
