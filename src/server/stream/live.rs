@@ -74,7 +74,7 @@ pub enum Kept {
 impl LiveSession {
     /// Whether anybody is watching.
     pub fn watched(&self) -> bool {
-        self.tap.receiver_count() > 0
+        self.watchers() > 0
     }
 
     pub fn watchers(&self) -> usize {
@@ -124,24 +124,26 @@ impl LiveSession {
 #[derive(Debug, Default)]
 pub struct LiveSessions {
     next: AtomicU64,
-    open: Mutex<BTreeMap<String, Arc<LiveSession>>>,
+    /// By sequence number (the id is `s{number}`), so that the list is oldest first.
+    open: Mutex<BTreeMap<u64, Arc<LiveSession>>>,
 }
 
 /// Removes its session from the list when the session ends.
 #[derive(Debug)]
 pub struct Registration {
     sessions: Arc<LiveSessions>,
+    number: u64,
     pub session: Arc<LiveSession>,
 }
 
 impl Drop for Registration {
     fn drop(&mut self) {
-        self.sessions.lock().remove(&self.session.id);
+        self.sessions.lock().remove(&self.number);
     }
 }
 
 impl LiveSessions {
-    fn lock(&self) -> std::sync::MutexGuard<'_, BTreeMap<String, Arc<LiveSession>>> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, BTreeMap<u64, Arc<LiveSession>>> {
         self.open.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
@@ -152,9 +154,9 @@ impl LiveSessions {
         conditions: Vec<String>,
         decision: DecisionParams,
     ) -> Registration {
-        let id = format!("s{}", self.next.fetch_add(1, Ordering::Relaxed) + 1);
+        let number = self.next.fetch_add(1, Ordering::Relaxed) + 1;
         let session = Arc::new(LiveSession {
-            id: id.clone(),
+            id: format!("s{number}"),
             model: model.to_string(),
             opened_at: crate::server::registry::files::now(),
             conditions,
@@ -163,15 +165,17 @@ impl LiveSessions {
             tap: broadcast::channel(WATCH_BUFFER).0,
             kept: Mutex::default(),
         });
-        self.lock().insert(id, session.clone());
+        self.lock().insert(number, session.clone());
         Registration {
             sessions: self.clone(),
+            number,
             session,
         }
     }
 
     pub fn get(&self, id: &str) -> Option<Arc<LiveSession>> {
-        self.lock().get(id).cloned()
+        let number: u64 = id.strip_prefix('s')?.parse().ok()?;
+        self.lock().get(&number).cloned()
     }
 
     pub fn list(&self) -> Vec<Arc<LiveSession>> {
@@ -325,4 +329,27 @@ async fn watch_frames(socket: WebSocket, live: Arc<LiveSession>, state: &AppStat
         reason: reason.into(),
     })))
     .await;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sessions_are_listed_oldest_first_and_found_by_id() {
+        let sessions = Arc::new(LiveSessions::default());
+        let registrations: Vec<Registration> = (0..12)
+            .map(|_| sessions.register("m", vec![], DecisionParams::default()))
+            .collect();
+        let ids: Vec<String> = sessions.list().iter().map(|s| s.id.clone()).collect();
+        let expected: Vec<String> = (1..=12).map(|n| format!("s{n}")).collect();
+        assert_eq!(ids, expected, "s10 comes after s9, not after s1");
+        assert_eq!(
+            sessions.get("s10").map(|s| s.id.clone()).as_deref(),
+            Some("s10")
+        );
+        assert!(sessions.get("10").is_none() && sessions.get("s1x").is_none());
+        drop(registrations);
+        assert!(sessions.list().is_empty());
+    }
 }
