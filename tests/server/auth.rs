@@ -128,10 +128,7 @@ async fn with_auth_reads_everything_but_probes_needs_a_token() {
     // Streams: refused before the upgrade without a token; a header or ?access_token= works,
     // and the token does not reach the decision-parameter parser.
     let ws = server.base.replace("http://", "ws://");
-    match tokio_tungstenite::connect_async(format!("{ws}/v1/models/demo/stream")).await {
-        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 401),
-        other => panic!("expected 401, got {other:?}"),
-    }
+    server.upgrade_refused("/v1/models/demo/stream", 401).await;
     let url = format!("{ws}/v1/models/demo/stream?theta_nom=0.95&access_token={TOKEN}");
     let (mut socket, _) = tokio_tungstenite::connect_async(url)
         .await

@@ -269,14 +269,7 @@ async fn unknown_models_idle_sessions_limits_and_hang_ups() {
     })
     .await;
     // 404 before the upgrade.
-    let url = format!(
-        "{}/v1/models/nope/stream",
-        server.base.replace("http://", "ws://")
-    );
-    match tokio_tungstenite::connect_async(url).await {
-        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 404),
-        other => panic!("expected 404, got {other:?}"),
-    }
+    server.upgrade_refused("/v1/models/nope/stream", 404).await;
     // A plain GET (no upgrade) is told what the route is.
     server
         .get("/v1/models/demo/stream")
@@ -287,14 +280,7 @@ async fn unknown_models_idle_sessions_limits_and_hang_ups() {
     let mut socket = connect(&server, "").await;
     assert_eq!(next_json(&mut socket).await["type"], "session");
     // The only session slot is taken: a second gets 503.
-    let url = format!(
-        "{}/v1/models/demo/stream",
-        server.base.replace("http://", "ws://")
-    );
-    match tokio_tungstenite::connect_async(url).await {
-        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 503),
-        other => panic!("expected 503, got {other:?}"),
-    }
+    server.upgrade_refused("/v1/models/demo/stream", 503).await;
     assert_eq!(next_close(&mut socket).await, Some(CloseCode::from(4408)));
     drop(socket);
 

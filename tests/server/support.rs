@@ -140,6 +140,19 @@ impl TestServer {
     }
 }
 
+impl TestServer {
+    /// Asserts that a WebSocket upgrade on `path` is refused with `status` before the upgrade.
+    pub async fn upgrade_refused(&self, path: &str, status: u16) {
+        let url = format!("{}{path}", self.base.replace("http://", "ws://"));
+        match tokio_tungstenite::connect_async(url).await {
+            Err(tokio_tungstenite::tungstenite::Error::Http(r)) => {
+                assert_eq!(r.status(), status, "{path}");
+            }
+            other => panic!("{path}: expected {status}, got {other:?}"),
+        }
+    }
+}
+
 /// Defaults for tests: an unused port, a short fit queue.
 pub fn test_config() -> Config {
     Config {

@@ -178,14 +178,9 @@ async fn a_watcher_learns_why_the_server_closed_the_session() {
     let mut watcher = watch(&server, &id).await;
     assert_eq!(next_json(&mut watcher).await["type"], "watching");
     // Watchers count against --max-sessions: the session and this watcher hold both slots.
-    let url = format!(
-        "{}/v1/sessions/{id}/watch",
-        server.base.replace("http://", "ws://")
-    );
-    match tokio_tungstenite::connect_async(url).await {
-        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 503),
-        other => panic!("expected 503, got {other:?}"),
-    }
+    server
+        .upgrade_refused(&format!("/v1/sessions/{id}/watch"), 503)
+        .await;
     // Text from a watcher is ignored, not an error.
     watcher
         .send(Message::Text("hello".into()))
