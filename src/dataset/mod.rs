@@ -36,8 +36,9 @@ pub use load::{
     read_training_set,
 };
 pub use validate::{
-    DEFAULT_NAME, Limits, MIN_SAMPLES, MIN_TRAJECTORIES, QUATERNION_NORM_TOLERANCE, SampleIssue,
-    ValidationErrors, ValidationIssue, check_sample,
+    DEFAULT_NAME, Limits, MAX_ABS_POSITION_M, MAX_ABS_TIME_S, MAX_NAME_BYTES, MIN_SAMPLES,
+    MIN_TIME_STEP_S, MIN_TRAJECTORIES, QUATERNION_NORM_TOLERANCE, SampleIssue, ValidationErrors,
+    ValidationIssue, check_name, check_sample,
 };
 
 /// One sample as it arrives: `t` in seconds, `position` in metres, `orientation` `[w, x, y, z]`.

@@ -780,3 +780,104 @@ fn resampling_puts_samples_on_a_uniform_grid_and_interpolates_between_neighbours
         approx::assert_relative_eq!(p.orientation.angle(), *t, epsilon = 1e-9);
     }
 }
+
+#[test]
+fn positions_beyond_a_kilometre_are_rejected_naming_the_axis() {
+    let mut doc = good();
+    samples_mut(&mut doc, 0, 1)[2].position = [0.0, 1e308, -1000.5];
+    let issues = issues(doc);
+    let pointers: Vec<&str> = issues.iter().map(|i| i.pointer.as_str()).collect();
+    assert_eq!(
+        pointers,
+        [
+            "/conditions/0/trajectories/1/samples/2/position/1",
+            "/conditions/0/trajectories/1/samples/2/position/2",
+        ]
+    );
+    assert!(
+        issues[0].message.contains("1000 m"),
+        "{}",
+        issues[0].message
+    );
+    // A kilometre itself is still a position.
+    let mut doc = good();
+    samples_mut(&mut doc, 0, 1)[2].position = [1000.0, -1000.0, 0.0];
+    assert!(TrainingSet::from_doc(doc).is_ok());
+}
+
+#[test]
+fn times_outside_the_span_or_closer_than_a_microsecond_are_rejected() {
+    let mut doc = good();
+    // Far in the past, then two samples 5e-324 s apart.
+    samples_mut(&mut doc, 0, 0)[0].t = -1e308;
+    let samples = samples_mut(&mut doc, 1, 0);
+    samples[2].t = samples[1].t + 5e-324;
+    let issues = issues(doc);
+    assert_eq!(issues.len(), 2, "{issues:?}");
+    assert_eq!(
+        issues[0].pointer,
+        "/conditions/0/trajectories/0/samples/0/t"
+    );
+    assert!(issues[0].message.contains("span"), "{}", issues[0].message);
+    assert_eq!(
+        issues[1].pointer,
+        "/conditions/1/trajectories/0/samples/2/t"
+    );
+    assert!(
+        issues[1].message.contains("strictly increasing") || issues[1].message.contains("1 us"),
+        "{}",
+        issues[1].message
+    );
+    // 0.5 us apart is too close; 1 us apart, at Unix-time magnitudes, is fine.
+    let mut doc = good();
+    let samples = samples_mut(&mut doc, 1, 1);
+    samples[1].t = samples[0].t + 0.5e-6;
+    assert_eq!(pointers(doc), ["/conditions/1/trajectories/1/samples/1/t"]);
+    let mut doc = good();
+    for (k, s) in samples_mut(&mut doc, 1, 1).iter_mut().enumerate() {
+        s.t = 1.8e9 + k as f64 * 1e-6;
+    }
+    assert!(TrainingSet::from_doc(doc).is_ok());
+}
+
+#[test]
+fn long_labels_and_ids_with_control_characters_are_rejected() {
+    let mut doc = good();
+    doc.conditions[0].label = "x".repeat(MAX_NAME_BYTES + 1);
+    doc.conditions[1].trajectories[0].id = Some("a\u{7}b".to_owned());
+    let issues = issues(doc);
+    assert_eq!(issues.len(), 2, "{issues:?}");
+    assert_eq!(issues[0].pointer, "/conditions/0/label");
+    assert!(
+        issues[0].message.contains("201 bytes"),
+        "{}",
+        issues[0].message
+    );
+    assert_eq!(issues[1].pointer, "/conditions/1/trajectories/0/id");
+    assert!(
+        issues[1].message.contains("control"),
+        "{}",
+        issues[1].message
+    );
+    let mut doc = good();
+    doc.conditions[0].label = "é".repeat(MAX_NAME_BYTES / 2);
+    assert!(TrainingSet::from_doc(doc).is_ok());
+}
+
+#[test]
+fn a_streamed_sample_gets_the_same_range_checks() {
+    let far = SampleDoc {
+        t: 1.0,
+        position: [0.0, 0.0, 2e3],
+        orientation: [1.0, 0.0, 0.0, 0.0],
+    };
+    let issues = check_sample(&far, Some(1.0 - 1e-7)).unwrap_err();
+    let fields: Vec<&str> = issues.iter().map(|i| i.field.as_str()).collect();
+    assert_eq!(fields, ["t", "position/2"]);
+    assert!(issues[0].message.contains("1 us"), "{}", issues[0].message);
+    let near = SampleDoc {
+        position: [0.3, 0.0, 1.0],
+        ..far
+    };
+    assert!(check_sample(&near, Some(1.0 - 1e-6)).is_ok());
+}

@@ -2,14 +2,18 @@
 //!
 //! Every problem is collected in one pass and reported together, each as a [`ValidationIssue`]
 //! naming the offending field by RFC 6901 JSON pointer (and, for CSV input, by line). Rules:
-//! - every number is finite;
+//! - every number is finite, positions within [`MAX_ABS_POSITION_M`] of the origin and times
+//!   within [`MAX_ABS_TIME_S`] of zero (Unix time in seconds fits), so that everything a fit
+//!   computes from them stays finite and can be written back;
 //! - a quaternion whose norm is within [`QUATERNION_NORM_TOLERANCE`] of 1 is normalised silently,
 //!   one farther from 1 (or zero) is an error;
-//! - `t` is strictly increasing within a trajectory;
+//! - `t` increases within a trajectory by at least [`MIN_TIME_STEP_S`] per sample;
 //! - a trajectory has at least [`MIN_SAMPLES`] samples, a condition at least
 //!   [`MIN_TRAJECTORIES`] trajectories, a set at least one condition;
 //! - labels are non-empty and unique; trajectory ids, where given, are non-empty; ids are
-//!   unique within a condition (a missing id becomes `"{label}-{index}"`);
+//!   unique within a condition (a missing id becomes `"{label}-{index}"`); names, labels and ids
+//!   are at most [`MAX_NAME_BYTES`] bytes with no control characters ([`check_name`]), since
+//!   they are repeated in every stream frame and log line;
 //! - sizes stay within [`Limits`].
 //!
 //! After validation, quaternion signs are made continuous along each trajectory
@@ -31,6 +35,33 @@ pub const MIN_SAMPLES: usize = 3;
 pub const MIN_TRAJECTORIES: usize = 2;
 /// Name given to a set whose document has none.
 pub const DEFAULT_NAME: &str = "unnamed";
+/// Largest `|coordinate|` of a position, in metres: a hand is never a kilometre away, and a
+/// bound keeps squared distances and Gram matrices finite.
+pub const MAX_ABS_POSITION_M: f64 = 1e3;
+/// Largest `|t|`, in seconds: Unix time in seconds (about 1.8e9 now) fits until the year 2286.
+pub const MAX_ABS_TIME_S: f64 = 1e10;
+/// Smallest step between consecutive samples, in seconds (1 us, up to the rounding of `t`): the
+/// fastest real logger here writes rows 2 us apart; a smaller step makes velocities overflow.
+pub const MIN_TIME_STEP_S: f64 = 1e-6;
+/// Longest name, label or trajectory id, in bytes of UTF-8.
+pub const MAX_NAME_BYTES: usize = 200;
+
+/// Checks a name, label or id: 1 to [`MAX_NAME_BYTES`] bytes, not only white space, no control
+/// characters. The error says which rule failed.
+pub fn check_name(value: &str) -> Result<(), String> {
+    if value.trim().is_empty() {
+        Err(format!("is empty ({value:?})"))
+    } else if value.len() > MAX_NAME_BYTES {
+        Err(format!(
+            "has {} bytes, more than the limit of {MAX_NAME_BYTES}",
+            value.len()
+        ))
+    } else if let Some(c) = value.chars().find(|c| c.is_control()) {
+        Err(format!("contains the control character {c:?}"))
+    } else {
+        Ok(())
+    }
+}
 
 /// Size limits enforced by validation. Each excess is reported as a [`ValidationIssue`] like any
 /// other problem. The defaults are generous: the paper's set is 10 conditions x 20 trajectories
@@ -264,11 +295,8 @@ pub(crate) fn validate(
     let mut first_with_label: HashMap<&str, usize> = HashMap::new();
     for (c, condition) in doc.conditions.iter().enumerate() {
         let label = condition.label.as_str();
-        if label.trim().is_empty() {
-            issues.push(
-                Loc::Label(c),
-                format!("condition label is empty ({label:?})"),
-            );
+        if let Err(why) = check_name(label) {
+            issues.push(Loc::Label(c), format!("condition label {why}"));
         } else if let Some(&first) = first_with_label.get(label) {
             issues.push(
                 Loc::Label(c),
@@ -314,12 +342,14 @@ fn check_condition(c: usize, condition: &ConditionDoc, limits: &Limits, issues: 
     let mut first_with_id: HashMap<String, usize> = HashMap::new();
     for (j, trajectory) in condition.trajectories.iter().enumerate() {
         if let Some(id) = &trajectory.id
-            && id.trim().is_empty()
+            && let Err(why) = check_name(id)
         {
-            issues.push(
-                Loc::Id(c, j),
-                format!("trajectory id is empty ({id:?}); omit it to get a default"),
-            );
+            let hint = if id.trim().is_empty() {
+                "; omit it to get a default"
+            } else {
+                ""
+            };
+            issues.push(Loc::Id(c, j), format!("trajectory id {why}{hint}"));
         }
         let id = trajectory_id(&condition.label, j, trajectory);
         if let Some(&first) = first_with_id.get(&id) {
@@ -359,31 +389,13 @@ fn check_trajectory(
     }
 
     for (s, sample) in trajectory.samples.iter().enumerate() {
-        if !sample.t.is_finite() {
-            issues.push(
-                Loc::Sample(c, j, s, Field::T),
-                format!("t is not a finite number ({})", sample.t),
-            );
-        } else if s > 0 {
-            let previous = trajectory.samples[s - 1].t;
-            if previous.is_finite() && sample.t <= previous {
-                issues.push(
-                    Loc::Sample(c, j, s, Field::T),
-                    format!(
-                        "t must be strictly increasing: sample {s} has t = {} s, not after \
-                         sample {} at t = {previous} s",
-                        sample.t,
-                        s - 1
-                    ),
-                );
-            }
+        let previous = s.checked_sub(1).map(|p| trajectory.samples[p].t);
+        if let Err(message) = check_t(sample.t, previous, Some(s)) {
+            issues.push(Loc::Sample(c, j, s, Field::T), message);
         }
-        for (k, v) in sample.position.iter().enumerate() {
-            if !v.is_finite() {
-                issues.push(
-                    Loc::Sample(c, j, s, Field::Position(Some(k))),
-                    format!("position {} is not a finite number ({v})", AXES[k]),
-                );
+        for (k, &v) in sample.position.iter().enumerate() {
+            if let Err(message) = check_coordinate(k, v) {
+                issues.push(Loc::Sample(c, j, s, Field::Position(Some(k))), message);
             }
         }
         let mut finite = true;
@@ -409,6 +421,54 @@ fn check_trajectory(
                 );
             }
         }
+    }
+}
+
+/// `t` of a sample: finite, within [`MAX_ABS_TIME_S`], and at least [`MIN_TIME_STEP_S`] after
+/// the previous sample's `t` (when that one was valid itself). `index` is the sample's place in
+/// its trajectory, named in the message; a streamed sample has none.
+fn check_t(t: f64, previous: Option<f64>, index: Option<usize>) -> Result<(), String> {
+    if !t.is_finite() {
+        return Err(format!("t is not a finite number ({t})"));
+    }
+    if t.abs() > MAX_ABS_TIME_S {
+        return Err(format!(
+            "t = {t} s is outside the supported span of +-{MAX_ABS_TIME_S:e} s"
+        ));
+    }
+    let Some(p) = previous.filter(|p| p.is_finite() && p.abs() <= MAX_ABS_TIME_S) else {
+        return Ok(());
+    };
+    // "At least 1 us" up to the rounding of the two times (a few ulps: 0.2 us at Unix time).
+    let rounding = 2.0 * f64::EPSILON * t.abs().max(p.abs()) + 1e-12;
+    if t > p && t - p >= MIN_TIME_STEP_S - rounding {
+        return Ok(());
+    }
+    let why = if t <= p {
+        "t must be strictly increasing"
+    } else {
+        "t must increase by at least 1 us per sample"
+    };
+    Err(match index {
+        Some(s) => format!(
+            "{why}: sample {s} has t = {t} s, not after sample {} at t = {p} s",
+            s.saturating_sub(1)
+        ),
+        None => format!("{why}: t = {t} s is not after the previous sample's t = {p} s"),
+    })
+}
+
+/// Coordinate `k` of a position: finite and within [`MAX_ABS_POSITION_M`].
+fn check_coordinate(k: usize, v: f64) -> Result<(), String> {
+    if !v.is_finite() {
+        Err(format!("position {} is not a finite number ({v})", AXES[k]))
+    } else if v.abs() > MAX_ABS_POSITION_M {
+        Err(format!(
+            "position {} = {v} m is farther than {MAX_ABS_POSITION_M} m from the origin",
+            AXES[k]
+        ))
+    } else {
+        Ok(())
     }
 }
 
@@ -476,35 +536,25 @@ pub struct SampleIssue {
 }
 
 /// Checks one sample of a live stream by the same rules as a training trajectory (finite
-/// numbers, unit quaternion within [`QUATERNION_NORM_TOLERANCE`], `t` after `previous_t`) and
+/// numbers within the physical ranges, unit quaternion within [`QUATERNION_NORM_TOLERANCE`],
+/// `t` at least [`MIN_TIME_STEP_S`] after `previous_t`) and
 /// returns its pose with the quaternion normalised. Every problem of the sample is listed.
 pub fn check_sample(
     sample: &super::SampleDoc,
     previous_t: Option<f64>,
 ) -> Result<Pose, Vec<SampleIssue>> {
     let mut issues = Vec::new();
-    if !sample.t.is_finite() {
+    if let Err(message) = check_t(sample.t, previous_t, None) {
         issues.push(SampleIssue {
             field: "t".into(),
-            message: format!("t is not a finite number ({})", sample.t),
-        });
-    } else if let Some(previous) = previous_t
-        && sample.t <= previous
-    {
-        issues.push(SampleIssue {
-            field: "t".into(),
-            message: format!(
-                "t must be strictly increasing: t = {} s is not after the previous sample's \
-                 t = {previous} s",
-                sample.t
-            ),
+            message,
         });
     }
-    for (k, v) in sample.position.iter().enumerate() {
-        if !v.is_finite() {
+    for (k, &v) in sample.position.iter().enumerate() {
+        if let Err(message) = check_coordinate(k, v) {
             issues.push(SampleIssue {
                 field: format!("position/{k}"),
-                message: format!("position {} is not a finite number ({v})", AXES[k]),
+                message,
             });
         }
     }
