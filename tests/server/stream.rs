@@ -357,15 +357,20 @@ async fn the_replay_client_prints_the_nomination_with_latencies() {
     server.stop().await;
 }
 
-/// `examples/stream.py` (needs `pip install websockets`, which `.ci/run` does) runs against a
-/// real server and reports the nomination.
+/// `examples/stream.py` runs against a real server and reports the nomination. It imports the
+/// Python client from `clients/python/src` (through `PYTHONPATH`, so the package need not be
+/// installed; its dependencies `httpx` and `websockets` must be, as `.ci/run` does).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_python_example_streams_a_trajectory() {
     let dir = demo_dir();
     let server = TestServer::start(dir.path()).await;
     let output = tokio::process::Command::new("python3")
         .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/stream.py"))
-        .args(["--url", &server.base.replace("http://", "ws://")])
+        .env(
+            "PYTHONPATH",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/clients/python/src"),
+        )
+        .args(["--url", &server.base])
         .args(["--model", "demo", "--condition", "1"])
         .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/train.json"))
         .output()
@@ -377,10 +382,13 @@ async fn the_python_example_streams_a_trajectory() {
         "{stdout}\n{}",
         String::from_utf8_lossy(&output.stderr)
     );
-    assert!(stdout.contains("'type': 'session'"), "{stdout}");
+    assert!(stdout.contains("session s1 on demo"), "{stdout}");
     assert!(stdout.contains("nominated b-u"), "{stdout}");
     assert!(stdout.contains("prediction"), "{stdout}");
-    assert!(stdout.contains("true condition: b-u"), "{stdout}");
+    assert!(
+        stdout.contains("nominated b-u after 425 samples; true condition: b-u"),
+        "{stdout}"
+    );
     server.stop().await;
 }
 
