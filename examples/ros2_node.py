@@ -152,7 +152,9 @@ def main(args: list[str] | None = None) -> None:
             self.path.publish(path)
             final = prediction.final_pose
             self.final.publish(
-                self.pose_stamped(stamp_after(self.origin, final.t), list(final.position), wxyz_to_ros(final.orientation))
+                self.pose_stamped(
+                    stamp_after(self.origin, final.t), list(final.position), wxyz_to_ros(final.orientation)
+                )
             )
 
         def pose_stamped(self, stamp: Stamp, position: list[float], q: dict[str, float]) -> PoseStamped:

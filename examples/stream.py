@@ -43,8 +43,10 @@ def main(args: argparse.Namespace) -> None:
                 kind = "nominated" if isinstance(m, Nominated) else "eliminated"
                 print(f"step {m.step}: {kind} {m.condition} ({m.rule}) {ms:.2f} ms")
             elif isinstance(m, Prediction):
-                print(f"step {m.from_step}: prediction {m.horizon_s:.2f} s ahead, "
-                      f"final position {[round(x, 3) for x in m.final_pose.position]} {ms:.2f} ms")
+                print(
+                    f"step {m.from_step}: prediction {m.horizon_s:.2f} s ahead, "
+                    f"final position {[round(x, 3) for x in m.final_pose.position]} {ms:.2f} ms"
+                )
             elif isinstance(m, Error):
                 print(f"error: {m.code}: {m.message}")
             elif isinstance(m, Probabilities) and m.step == len(samples):

@@ -57,7 +57,15 @@ class Server:
         env["HANDOVER_LOG"] = "warn"
         with open(self.log, "ab") as log:
             self.process = subprocess.Popen(
-                [str(binary), "serve", "--addr", f"127.0.0.1:{self.port}", "--models-dir", str(self.models_dir), *self.args],
+                [
+                    str(binary),
+                    "serve",
+                    "--addr",
+                    f"127.0.0.1:{self.port}",
+                    "--models-dir",
+                    str(self.models_dir),
+                    *self.args,
+                ],
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 env=env,
@@ -65,7 +73,9 @@ class Server:
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
             if self.process.poll() is not None:
-                raise RuntimeError(f"handover serve exited with {self.process.returncode}: {self.log.read_text()}")
+                raise RuntimeError(
+                    f"handover serve exited with {self.process.returncode}: {self.log.read_text()}"
+                )
             try:
                 if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
                     return self
@@ -108,7 +118,9 @@ def start_server(tmp_path: Path) -> Iterator:
     started: list[Server] = []
 
     def start(*args: str, port: int | None = None, models_dir: Path | None = None) -> Server:
-        models = models_dir or (tmp_path / "models" if (tmp_path / "models").exists() else models_dir_with_demo(tmp_path))
+        models = models_dir or (
+            tmp_path / "models" if (tmp_path / "models").exists() else models_dir_with_demo(tmp_path)
+        )
         server = Server(models, *args, port=port).start()
         started.append(server)
         return server

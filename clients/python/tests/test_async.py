@@ -25,6 +25,7 @@ def test_an_async_session_streams_to_its_nomination(server, train_json) -> None:
     async def main() -> list:
         client = Client(server.url)
         async with client.astream("demo") as session:
+
             async def send() -> None:
                 for s in samples:
                     await session.send(s["t"], s["position"], s["orientation"])
@@ -61,9 +62,11 @@ def test_async_batches_watch_errors_and_rate_limit(server, start_server, train_j
             async with client.awatch(session.session.session_id) as watcher:
                 hello = await watcher.recv(timeout=5)
                 assert isinstance(hello, Watching) and hello.samples == 30
-                await session.send_batch(t=[s["t"] for s in samples[30:40]],
-                                         position=[s["position"] for s in samples[30:40]],
-                                         orientation=[s["orientation"] for s in samples[30:40]])
+                await session.send_batch(
+                    t=[s["t"] for s in samples[30:40]],
+                    position=[s["position"] for s in samples[30:40]],
+                    orientation=[s["orientation"] for s in samples[30:40]],
+                )
                 while not (isinstance(m := await watcher.recv(timeout=5), Probabilities) and m.step == 40):
                     pass
         with pytest.raises(ApiError) as unknown:

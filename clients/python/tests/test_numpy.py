@@ -20,7 +20,9 @@ def arrays(samples: list[dict]):
 
 def test_numpy_arrays_upload_and_stream(server, train_json) -> None:
     conditions = {
-        c["label"]: [dict(zip(("t", "position", "orientation"), arrays(tr["samples"]))) for tr in c["trajectories"][:2]]
+        c["label"]: [
+            dict(zip(("t", "position", "orientation"), arrays(tr["samples"]))) for tr in c["trajectories"][:2]
+        ]
         for c in train_json["conditions"]
     }
     with Client(server.url) as client:
@@ -42,6 +44,8 @@ def test_numpy_arrays_upload_and_stream(server, train_json) -> None:
                     steps.append(m.step)
             assert steps == list(range(1, 41))
         with pytest.raises(ValueError, match=r"orientation \[w, x, y, z\] must have 4 numbers"):
-            client.upload_trajectories({"a": [{"t": t, "position": position, "orientation": orientation[:, :3]}]})
+            client.upload_trajectories(
+                {"a": [{"t": t, "position": position, "orientation": orientation[:, :3]}]}
+            )
         result = client.predict("demo", list(zip(t, position, orientation)))
         assert result.state.step == 40

@@ -8,8 +8,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-import handover_client
 from conftest import REPO
+
+import handover_client
 
 
 def from_python_block() -> str:
@@ -20,7 +21,9 @@ def from_python_block() -> str:
 
 def test_the_readme_python_block_prints_what_it_documents(start_server) -> None:
     block = from_python_block()
-    expected = [line.strip().removeprefix("# => ") for line in block.splitlines() if line.strip().startswith("# => ")]
+    expected = [
+        line.strip().removeprefix("# => ") for line in block.splitlines() if line.strip().startswith("# => ")
+    ]
     assert len(expected) >= 5, "the block documents its output"
     assert "http://127.0.0.1:8080" in block
     server = start_server()

@@ -86,10 +86,16 @@ def test_upload_trajectories_from_arrays(client: Client, train_json: dict) -> No
 
 
 def test_array_shapes_are_checked_before_sending(client: Client) -> None:
-    with pytest.raises(ValueError, match=r"condition 'a', trajectory 0: t, position and orientation must have one row"):
-        client.upload_trajectories({"a": [{"t": [0, 1], "position": [[0, 0, 0]], "orientation": [[1, 0, 0, 0]] * 2}]})
+    with pytest.raises(
+        ValueError, match=r"condition 'a', trajectory 0: t, position and orientation must have one row"
+    ):
+        client.upload_trajectories(
+            {"a": [{"t": [0, 1], "position": [[0, 0, 0]], "orientation": [[1, 0, 0, 0]] * 2}]}
+        )
     with pytest.raises(ValueError, match=r"sample 1: orientation \[w, x, y, z\] must have 4 numbers"):
-        client.upload_trajectories({"a": [{"t": [0, 1], "position": [[0, 0, 0]] * 2, "orientation": [[1, 0, 0, 0], [1, 0, 0]]}]})
+        client.upload_trajectories(
+            {"a": [{"t": [0, 1], "position": [[0, 0, 0]] * 2, "orientation": [[1, 0, 0, 0], [1, 0, 0]]}]}
+        )
 
 
 def test_validation_errors_carry_every_field(client: Client, train_json: dict) -> None:

@@ -57,7 +57,7 @@ def test_a_pose_stamped_becomes_a_sample() -> None:
 
 def test_a_prediction_becomes_path_entries_on_the_ros_clock() -> None:
     prediction = NS(poses=[NS(t=0.25, position=(1.0, 2.0, 3.0), orientation=(1.0, 0.0, 0.0, 0.0))])
-    (stamp, position, q), = node.prediction_to_path(prediction, NS(sec=100, nanosec=900_000_000))
+    ((stamp, position, q),) = node.prediction_to_path(prediction, NS(sec=100, nanosec=900_000_000))
     assert stamp == node.Stamp(101, 150_000_000)
     assert position == [1.0, 2.0, 3.0] and q == {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
 

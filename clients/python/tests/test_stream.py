@@ -14,10 +14,10 @@ from handover_client import (
     Client,
     Closed,
     ConnectionLost,
-    InternalServerError,
     Eliminated,
     Error,
     IdleTimeout,
+    InternalServerError,
     MessageTooBig,
     Nominated,
     ObservedSample,
@@ -74,7 +74,9 @@ def test_a_trajectory_streams_to_its_nomination(server, train_json) -> None:
     nominated = [m for m in messages if isinstance(m, Nominated)]
     assert [(n.condition, n.rule) for n in nominated][:1] == [("b-u", nominated[0].rule)]
     assert nominated[0].condition == "b-u" and 0 < nominated[0].step < len(samples)
-    assert all(isinstance(m, Eliminated) and m.condition != "b-u" for m in messages if isinstance(m, Eliminated))
+    assert all(
+        isinstance(m, Eliminated) and m.condition != "b-u" for m in messages if isinstance(m, Eliminated)
+    )
     prediction = next(m for m in messages if isinstance(m, Prediction))
     assert prediction.condition == "b-u" and prediction.from_step >= nominated[0].step
     assert len(prediction.poses) == prediction.horizon_steps
@@ -91,7 +93,11 @@ def test_batches_reset_settings_and_refused_messages(server, train_json) -> None
         session.settings(theta_nom=0.8, warmup=5)
         assert isinstance(session.recv(timeout=5), Session)
         ack = session.recv(timeout=5)
-        assert isinstance(ack, SettingsApplied) and ack.decision["theta_nom"] == 0.8 and ack.decision["warmup"] == 5
+        assert (
+            isinstance(ack, SettingsApplied)
+            and ack.decision["theta_nom"] == 0.8
+            and ack.decision["warmup"] == 5
+        )
         session.send_batch(samples[:50])
         got = until_step(session, 50)
         assert sum(isinstance(m, Probabilities) for m in got) == 50
@@ -112,7 +118,11 @@ def test_batches_reset_settings_and_refused_messages(server, train_json) -> None
         )
 
         session.reset()
-        reset = next(m for m in iter(lambda: session.recv(timeout=5), None) if not isinstance(m, (Eliminated, Nominated)))
+        reset = next(
+            m
+            for m in iter(lambda: session.recv(timeout=5), None)
+            if not isinstance(m, (Eliminated, Nominated))
+        )
         # The session's settings outlast a reset.
         assert isinstance(reset, Reset) and reset.decision["theta_nom"] == 0.8
         assert (session.latest.step, session.latest.probabilities, session.latest.nominated) == (0, {}, None)
@@ -156,12 +166,11 @@ def test_refused_upgrades_are_api_errors(server, start_server) -> None:
 
 def test_close_codes_are_exceptions(server, start_server, train_json) -> None:
     samples = trajectory(train_json, 0)
-    with Client(server.url) as client:
-        with client.stream("demo") as session:
-            session.send_raw(b"\x01\x02")
-            with pytest.raises(UnsupportedData) as binary:
-                list(session)
-            assert binary.value.code == 1003
+    with Client(server.url) as client, client.stream("demo") as session:
+        session.send_raw(b"\x01\x02")
+        with pytest.raises(UnsupportedData) as binary:
+            list(session)
+        assert binary.value.code == 1003
 
     limited = start_server("--max-messages-per-s", "20")
     with Client(limited.url) as client, client.stream("demo") as session:
@@ -202,8 +211,15 @@ def test_a_message_over_1_mib_closes_with_1009(server) -> None:
 def test_every_documented_close_code_has_its_exception() -> None:
     from handover_client.errors import closed_error
 
-    codes = {1001: ServerShuttingDown, 1003: UnsupportedData, 1006: ConnectionLost, 1009: MessageTooBig,
-             1011: InternalServerError, 4408: IdleTimeout, 4429: RateLimited}
+    codes = {
+        1001: ServerShuttingDown,
+        1003: UnsupportedData,
+        1006: ConnectionLost,
+        1009: MessageTooBig,
+        1011: InternalServerError,
+        4408: IdleTimeout,
+        4429: RateLimited,
+    }
     for code, kind in codes.items():
         error = closed_error(code, "why")
         assert type(error) is kind and (error.code, error.reason) == (code, "why")
@@ -270,7 +286,11 @@ def test_a_watcher_sees_what_the_session_sends(server, train_json) -> None:
         assert listed and listed[0].model == "demo" and listed[0].samples == 20
         watcher = client.watch(session_id)
         hello = watcher.recv(timeout=5)
-        assert isinstance(hello, Watching) and (hello.session, hello.model, hello.samples) == (session_id, "demo", 20)
+        assert isinstance(hello, Watching) and (hello.session, hello.model, hello.samples) == (
+            session_id,
+            "demo",
+            20,
+        )
         session.send_batch(samples[20:])
         seen = until_step(watcher, len(samples))
         until_step(session, len(samples))

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import AsyncIterator, Callable, Iterable
-from typing import Any
+from typing import Any, TypeVar
 from urllib.parse import urlencode
 
 from websockets.asyncio.client import ClientConnection, connect
@@ -18,6 +18,8 @@ from .errors import ApiError, StreamClosed, problem_from_handshake
 from .messages import Message, Session, StreamState, Watching
 from .samples import SampleLike, sample_json
 from .stream import MAX_FRAME_BYTES, _batch_docs, _unpack, closed_from
+
+A = TypeVar("A", bound="_AsyncConnection")
 
 
 class _AsyncConnection:
@@ -54,7 +56,7 @@ class _AsyncConnection:
         if self._ws is None:
             self._ws = await self._open()
 
-    async def __aenter__(self) -> _AsyncConnection:
+    async def __aenter__(self: A) -> A:
         await self.connect()
         return self
 
@@ -178,12 +180,16 @@ class AsyncStreamSession(_AsyncConnection):
 
     greeting = Session
 
-    def __init__(self, url: str, headers: dict[str, str], query: dict[str, str], *, reconnect: bool = False, **kw: Any) -> None:
-        super().__init__(url + ("?" + urlencode(query) if query else ""), headers, record=reconnect, reconnect=reconnect, **kw)
-
-    async def __aenter__(self) -> AsyncStreamSession:
-        await self.connect()
-        return self
+    def __init__(
+        self, url: str, headers: dict[str, str], query: dict[str, str], *, reconnect: bool = False, **kw: Any
+    ) -> None:
+        super().__init__(
+            url + ("?" + urlencode(query) if query else ""),
+            headers,
+            record=reconnect,
+            reconnect=reconnect,
+            **kw,
+        )
 
     @property
     def session(self) -> Session:
@@ -229,7 +235,3 @@ class AsyncWatcher(_AsyncConnection):
 
     def __init__(self, url: str, headers: dict[str, str], **kw: Any) -> None:
         super().__init__(url, headers, record=False, **kw)
-
-    async def __aenter__(self) -> AsyncWatcher:
-        await self.connect()
-        return self

@@ -7,9 +7,9 @@ import json
 import os
 import time
 from collections.abc import Callable, Iterable, Mapping
-from pathlib import Path
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Union
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar, Union
 from urllib.parse import quote
 
 import httpx
@@ -32,6 +32,7 @@ if TYPE_CHECKING:  # the session modules import this one
     from .messages import Message
     from .stream import StreamSession, Watcher
 
+ClientT = TypeVar("ClientT", bound="Client")
 PathLike = Union[str, "os.PathLike[str]"]
 
 DECISION_PARAMETERS = ("warmup", "theta_elim", "rho_elim", "theta_nom", "rho_nom", "window", "sharpness")
@@ -66,7 +67,7 @@ class Client:
     def close(self) -> None:
         self._http.close()
 
-    def __enter__(self) -> Client:
+    def __enter__(self: ClientT) -> ClientT:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -100,7 +101,8 @@ class Client:
 
     def health(self) -> dict[str, Any]:
         """`GET /healthz`: `{"status": "ok"}` while the process answers."""
-        return self._json("GET", "/healthz")
+        health: dict[str, Any] = self._json("GET", "/healthz")
+        return health
 
     def ready(self) -> Readiness:
         """`GET /readyz`: models by status, training sets, model files not loaded."""
@@ -116,12 +118,18 @@ class Client:
 
     # ------------------------------------------------------------------ training sets
 
-    def upload_training_set(self, source: Mapping[str, Any] | PathLike, name: str | None = None) -> TrainingSet:
+    def upload_training_set(
+        self, source: Mapping[str, Any] | PathLike, name: str | None = None
+    ) -> TrainingSet:
         """`POST /v1/training-sets` with a training-set document (dict, SPEC 4's JSON form) or
         a `.json` or `.csv` file; `name` replaces the document's name."""
         body, media = self._body(source)
         doc = self._json(
-            "POST", "/v1/training-sets", content=body, headers={"content-type": media}, params=self._name(name)
+            "POST",
+            "/v1/training-sets",
+            content=body,
+            headers={"content-type": media},
+            params=self._name(name),
         )
         return TrainingSet.from_json(doc)
 
@@ -229,7 +237,8 @@ class Client:
         response = self._request("GET", f"/v1/models/{_seg(model_id)}/export")
         if path is not None:
             Path(path).write_bytes(response.content)
-        return response.json()
+        model_file: dict[str, Any] = response.json()
+        return model_file
 
     def import_model(self, model_file: Mapping[str, Any] | PathLike, name: str | None = None) -> Model:
         """`POST /v1/models/import`: a model file (dict or path) stored under a new id, ready."""
@@ -279,15 +288,23 @@ class Client:
         (or a server restart) is reopened and the current trajectory re-sent (`StreamSession`)."""
         from .stream import StreamSession
 
-        return StreamSession(self._ws_url(f"/v1/models/{_seg(model_id)}/stream"), self._ws_headers(),
-                             decision_query(decision), reconnect=reconnect)
+        return StreamSession(
+            self._ws_url(f"/v1/models/{_seg(model_id)}/stream"),
+            self._ws_headers(),
+            decision_query(decision),
+            reconnect=reconnect,
+        )
 
     def astream(self, model_id: str, *, reconnect: bool = False, **decision: Any) -> AsyncStreamSession:
         """The asyncio counterpart of `stream`: `async with client.astream("demo") as s:`."""
         from .aio import AsyncStreamSession
 
-        return AsyncStreamSession(self._ws_url(f"/v1/models/{_seg(model_id)}/stream"), self._ws_headers(),
-                                  decision_query(decision), reconnect=reconnect)
+        return AsyncStreamSession(
+            self._ws_url(f"/v1/models/{_seg(model_id)}/stream"),
+            self._ws_headers(),
+            decision_query(decision),
+            reconnect=reconnect,
+        )
 
     def watch(self, session_id: str) -> Watcher:
         """A read-only copy of an open session (`GET /v1/sessions/{id}/watch`), blocking API."""
@@ -303,9 +320,9 @@ class Client:
 
     def _ws_url(self, path: str) -> str:
         if self.base_url.startswith("https://"):
-            return "wss://" + self.base_url[len("https://"):] + path
+            return "wss://" + self.base_url[len("https://") :] + path
         if self.base_url.startswith("http://"):
-            return "ws://" + self.base_url[len("http://"):] + path
+            return "ws://" + self.base_url[len("http://") :] + path
         return self.base_url + path
 
     def _ws_headers(self) -> dict[str, str]:
@@ -337,5 +354,3 @@ class PredictResult:
 def _seg(value: str) -> str:
     """One path segment, escaped."""
     return quote(str(value), safe="")
-
-

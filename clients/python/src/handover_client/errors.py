@@ -146,7 +146,7 @@ def problem_from_handshake(exc: Any) -> ApiError | None:
     `websockets.exceptions.InvalidStatus`; `None` for any other exception."""
     response = getattr(exc, "response", None)
     status = getattr(response, "status_code", None)
-    if status is None:
+    if response is None or status is None:
         return None
     return ApiError.from_response(
         int(status), str(getattr(response, "reason_phrase", "")), bytes(response.body or b"")

@@ -9,7 +9,7 @@ becomes `Unknown`, so a newer server never breaks an older client.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Union
+from typing import Any
 
 from .types import Sample
 
@@ -117,8 +117,8 @@ class Prediction:
             poses=[
                 PredictedPose(
                     p["t"],
-                    tuple(p["position"]),  # type: ignore[arg-type]
-                    tuple(p["orientation"]),  # type: ignore[arg-type]
+                    tuple(p["position"]),
+                    tuple(p["orientation"]),
                     tuple(p["velocity_std"]),
                 )
                 for p in doc["poses"]
@@ -203,22 +203,22 @@ class Unknown:
     raw: dict[str, Any]
 
 
-Message = Union[
-    Session,
-    Probabilities,
-    Eliminated,
-    Nominated,
-    Revoked,
-    Prediction,
-    Reset,
-    SettingsApplied,
-    Error,
-    Watching,
-    ObservedSample,
-    Closed,
-    Lagged,
-    Unknown,
-]
+Message = (
+    Session
+    | Probabilities
+    | Eliminated
+    | Nominated
+    | Revoked
+    | Prediction
+    | Reset
+    | SettingsApplied
+    | Error
+    | Watching
+    | ObservedSample
+    | Closed
+    | Lagged
+    | Unknown
+)
 
 
 def parse_message(doc: dict[str, Any]) -> Message:
@@ -256,12 +256,13 @@ def parse_message(doc: dict[str, Any]) -> Message:
         if kind == "error":
             return Error(doc["code"], doc["message"], doc.get("step"), doc.get("field"))
         if kind == "watching":
-            return Watching(
-                doc["session"], doc["model"], doc["conditions"], doc["decision"], doc["samples"]
-            )
+            return Watching(doc["session"], doc["model"], doc["conditions"], doc["decision"], doc["samples"])
         if kind == "sample":
             return ObservedSample(
-                doc["step"], doc["t"], tuple(doc["position"]), tuple(doc["orientation"])  # type: ignore[arg-type]
+                doc["step"],
+                doc["t"],
+                tuple(doc["position"]),
+                tuple(doc["orientation"]),
             )
         if kind == "closed":
             return Closed(doc["code"], doc.get("reason", ""))

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Any, Union
+from typing import Any
 
 from .types import Sample
 
-SampleLike = Union[Sample, Mapping[str, Any], Sequence[Any]]
+SampleLike = Sample | Mapping[str, Any] | Sequence[Any]
 """A `Sample`, a `{"t", "position", "orientation"}` dict, or a `(t, position, orientation)`."""
 
 
@@ -75,7 +75,9 @@ def samples_json(samples: Iterable[SampleLike], where: str = "samples") -> list[
     return [to_sample_json(s, f"{where}[{i}]") for i, s in enumerate(samples)]
 
 
-def trajectory_json(t: Any, position: Any, orientation: Any, where: str = "trajectory") -> list[dict[str, Any]]:
+def trajectory_json(
+    t: Any, position: Any, orientation: Any, where: str = "trajectory"
+) -> list[dict[str, Any]]:
     """The samples of one trajectory from arrays `t` (n,), `position` (n, 3) and
     `orientation` (n, 4) `[w, x, y, z]`."""
     t, position, orientation = _tolist(t), _tolist(position), _tolist(orientation)
@@ -87,12 +89,10 @@ def trajectory_json(t: Any, position: Any, orientation: Any, where: str = "traje
             f"{where}: t, position and orientation must have one row per sample, "
             f"got {len(t)}, {len(position)} and {len(orientation)}"
         )
-    return [
-        sample_json(t[i], position[i], orientation[i], f"{where}, sample {i}") for i in range(len(t))
-    ]
+    return [sample_json(t[i], position[i], orientation[i], f"{where}, sample {i}") for i in range(len(t))]
 
 
-TrajectoryLike = Union[Mapping[str, Any], Sequence[Any]]
+TrajectoryLike = Mapping[str, Any] | Sequence[Any]
 """A trajectory: a dict with `t`, `position`, `orientation` arrays (and optionally `id`), a
 dict with `samples`, or a sequence of `SampleLike`."""
 

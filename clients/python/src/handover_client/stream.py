@@ -12,7 +12,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
-from typing import Any
+from typing import Any, TypeVar
 from urllib.parse import urlencode
 
 from websockets.exceptions import ConnectionClosed, InvalidHandshake
@@ -22,6 +22,8 @@ from ._protocol import RESUMABLE_CLOSE_CODES, Protocol, paced
 from .errors import ApiError, StreamClosed, closed_error, problem_from_handshake
 from .messages import Message, Session, StreamState, Watching
 from .samples import SampleLike, sample_json, samples_json, trajectory_json
+
+C = TypeVar("C", bound="_Connection")
 
 MAX_FRAME_BYTES = 64 << 20
 """Largest server frame accepted (a long prediction is large)."""
@@ -128,7 +130,7 @@ class _Connection:
         self._closing = True
         self._ws.close()
 
-    def __enter__(self) -> _Connection:
+    def __enter__(self: C) -> C:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -199,8 +201,16 @@ class StreamSession(_Connection):
 
     greeting = Session
 
-    def __init__(self, url: str, headers: dict[str, str], query: dict[str, str], *, reconnect: bool = False, **kw: Any) -> None:
-        super().__init__(url + ("?" + urlencode(query) if query else ""), headers, record=reconnect, reconnect=reconnect, **kw)
+    def __init__(
+        self, url: str, headers: dict[str, str], query: dict[str, str], *, reconnect: bool = False, **kw: Any
+    ) -> None:
+        super().__init__(
+            url + ("?" + urlencode(query) if query else ""),
+            headers,
+            record=reconnect,
+            reconnect=reconnect,
+            **kw,
+        )
 
     @property
     def session(self) -> Session:
@@ -273,7 +283,9 @@ def _unpack(sample: SampleLike) -> tuple[Any, Any, Any]:
     return doc["t"], doc["position"], doc["orientation"]
 
 
-def _batch_docs(samples: Iterable[SampleLike] | None, t: Any, position: Any, orientation: Any) -> list[dict[str, Any]]:
+def _batch_docs(
+    samples: Iterable[SampleLike] | None, t: Any, position: Any, orientation: Any
+) -> list[dict[str, Any]]:
     if samples is not None:
         if t is not None or position is not None or orientation is not None:
             raise TypeError("give samples, or t, position and orientation arrays, not both")

@@ -119,10 +119,21 @@ class Model:
         )
 
 
-_MODEL_FIELDS = (
-    "id name training_set status progress created_at updated_at error options decision "
-    "calibration fit_seconds conditions"
-).split()
+_MODEL_FIELDS = [
+    "id",
+    "name",
+    "training_set",
+    "status",
+    "progress",
+    "created_at",
+    "updated_at",
+    "error",
+    "options",
+    "decision",
+    "calibration",
+    "fit_seconds",
+    "conditions",
+]
 
 
 @dataclass(frozen=True)
