@@ -14,7 +14,9 @@ from handover_client import (
     Prediction,
     Probabilities,
     RateLimited,
+    Reset,
     Session,
+    SettingsApplied,
     Watching,
 )
 
@@ -69,6 +71,15 @@ def test_async_batches_watch_errors_and_rate_limit(server, start_server, train_j
                 )
                 while not (isinstance(m := await watcher.recv(timeout=5), Probabilities) and m.step == 40):
                     pass
+            while not (isinstance(m := await session.recv(timeout=5), Probabilities) and m.step == 40):
+                pass
+            await session.reset()
+            while not isinstance(await session.recv(timeout=5), Reset):
+                pass
+            assert (session.latest.step, session.latest.nominated) == (0, None)
+            await session.settings(theta_nom=0.85)
+            ack = await session.recv(timeout=5)
+            assert isinstance(ack, SettingsApplied) and ack.decision["theta_nom"] == 0.85
         with pytest.raises(ApiError) as unknown:
             async with client.astream("nope"):
                 pass

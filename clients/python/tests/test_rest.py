@@ -171,16 +171,26 @@ def test_fit_without_waiting_and_a_timed_out_wait(client: Client) -> None:
     client.delete_model(queued.id)
 
 
-def test_a_failed_fit_raises_fit_failed(client: Client, train_json: dict) -> None:
-    # The fit is refused at submission when its options are invalid: that is an ApiError,
-    # not a FitFailed; FitFailed carries a fit that ran and failed.
+def test_invalid_fit_options_are_refused_before_queueing(client: Client, train_json: dict) -> None:
     stored = client.upload_training_set(train_json)
     with pytest.raises(ApiError) as refused:
         client.fit(stored.id, options={"fit": {"max_points": 1}})
     assert refused.value.status == 422
     assert any(e.pointer.endswith("max_points") for e in refused.value.errors), refused.value.errors
-    failed = Model.from_json({**client.models()[0].raw, "status": "failed", "error": "boom"})
-    assert "ended failed: boom" in str(FitFailed(failed))
+
+
+def test_a_fit_interrupted_by_a_restart_raises_fit_failed(start_server) -> None:
+    first = start_server()
+    with Client(first.url) as client:
+        stored = client.upload_training_set(EXAMPLES / "train.json")
+        running = client.fit(stored, options={"fit": {"max_points": 800}}, wait=False)
+    first.stop()  # queued and running fits are marked interrupted
+    second = start_server(models_dir=first.models_dir)
+    with Client(second.url) as client, pytest.raises(FitFailed) as failed:
+        client.wait(running.id, timeout_s=10)
+    assert failed.value.model.id == running.id
+    assert failed.value.model.status == "interrupted" and failed.value.model.error
+    assert "ended interrupted" in str(failed.value)
 
 
 def test_predict_nominates_from_part_of_a_trajectory(client: Client, train_json: dict) -> None:
