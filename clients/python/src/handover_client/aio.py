@@ -141,6 +141,7 @@ class _AsyncConnection:
                 return
             for attempt in range(self._attempts):
                 await asyncio.sleep(self._delay * 2**attempt)
+                ws = None
                 try:
                     ws = await self._open()
                     session = self._protocol.pending[-1]
@@ -155,6 +156,9 @@ class _AsyncConnection:
                         raise
                     continue
                 except (OSError, InvalidHandshake, ConnectionClosed, asyncio.TimeoutError):
+                    if ws is not None:  # opened, then lost while re-sending: drop its greeting
+                        self._protocol.pending.pop()
+                        await ws.close()
                     continue
                 self._ws, self._generation = ws, self._generation + 1
                 return

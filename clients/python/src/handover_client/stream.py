@@ -151,6 +151,7 @@ class _Connection:
                 return  # another thread reconnected already
             for attempt in range(self._attempts):
                 time.sleep(self._delay * 2**attempt)
+                ws = None
                 try:
                     ws = self._open()
                     session = self._protocol.pending[-1]
@@ -165,6 +166,9 @@ class _Connection:
                         raise
                     continue
                 except (OSError, InvalidHandshake, ConnectionClosed, TimeoutError):
+                    if ws is not None:  # opened, then lost while re-sending: drop its greeting
+                        self._protocol.pending.pop()
+                        ws.close()
                     continue
                 self._ws, self._generation = ws, self._generation + 1
                 return
