@@ -26,7 +26,7 @@ EXAMPLES = REPO / "examples"
 
 
 def handover_bin() -> Path:
-    path = Path(os.environ.get("HANDOVER_BIN", "target/debug/handover"))
+    path = Path(os.environ.get("HANDOVER_BIN") or "target/debug/handover")
     return path if path.is_absolute() else REPO / path
 
 
