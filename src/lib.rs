@@ -33,3 +33,4 @@ pub mod gp;
 pub mod model;
 pub mod predict;
 pub mod server;
+pub mod session;

@@ -10,8 +10,8 @@ use handover::dataset::synth::{SynthOptions, generate};
 use handover::dataset::{Format, Limits, SampleDoc, read_training_set, write_csv};
 use handover::model::Model;
 use handover::server::registry::ReadyModel;
-use handover::server::session::Session;
-use handover::server::stream::protocol;
+use handover::session::Session;
+use handover::session::protocol;
 use proptest::prelude::*;
 
 fn valid_json() -> &'static Vec<u8> {

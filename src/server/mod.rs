@@ -22,8 +22,6 @@ pub mod metrics;
 pub mod problem;
 pub mod registry;
 pub mod routes;
-pub mod session;
-pub mod stream;
 pub mod view;
 
 use std::future::Future;
@@ -133,7 +131,7 @@ pub struct AppState {
     pub rollouts: Arc<Semaphore>,
     pub auth: auth::Auth,
     /// Open streaming sessions, for `GET /v1/sessions` and watchers.
-    pub live: Arc<stream::live::LiveSessions>,
+    pub live: Arc<crate::session::live::LiveSessions>,
     /// Turns true at shutdown; open sessions close with 1001.
     pub shutdown: tokio::sync::watch::Sender<bool>,
 }

@@ -8,6 +8,7 @@
 pub mod models;
 pub mod ops;
 pub mod predict;
+pub mod stream;
 pub mod training_sets;
 
 use std::sync::Arc;
@@ -83,9 +84,9 @@ fn handler(method: &str, path: &str) -> MethodRouter<Arc<AppState>> {
         ("GET", "/v1/models/{id}/export") => get(models::export),
         ("POST", "/v1/models/{id}/evaluate") => post(predict::evaluate),
         ("POST", "/v1/models/{id}/predict") => post(predict::predict),
-        ("GET", "/v1/models/{id}/stream") => get(crate::server::stream::handler),
-        ("GET", "/v1/sessions") => get(crate::server::stream::live::list),
-        ("GET", "/v1/sessions/{id}/watch") => get(crate::server::stream::live::watch),
+        ("GET", "/v1/models/{id}/stream") => get(stream::handler),
+        ("GET", "/v1/sessions") => get(crate::session::live::list),
+        ("GET", "/v1/sessions/{id}/watch") => get(crate::session::live::watch),
         ("GET", "/view") => get(crate::server::view::page),
         ("GET", "/view/view.js") => get(crate::server::view::script),
         _ => on(MethodFilter::GET, ops::unrouted),

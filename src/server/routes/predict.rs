@@ -15,7 +15,7 @@ use crate::classify::{DecisionOverrides, Event};
 use crate::dataset::{Format, SampleDoc, read_training_set};
 use crate::evaluate::report::{EvaluateError, evaluate as evaluate_model};
 use crate::server::problem::{FieldError, Problem};
-use crate::server::session::{PredictionDoc, Session, StateDoc};
+use crate::session::{PredictionDoc, Session, StateDoc};
 
 /// `POST /v1/models/{id}/evaluate`: the body is a labelled test set (JSON or CSV); query
 /// parameters override decision parameters (`?theta_nom=0.8`).

@@ -1,10 +1,6 @@
-//! Streaming sessions, `GET /v1/models/{id}/stream` (WebSocket): the wire [`protocol`], the
-//! transport-independent session loop ([`engine`]), and the axum adapter ([`handler`]).
-//! [`live`] lists open sessions and lets others watch them.
-
-pub mod engine;
-pub mod live;
-pub mod protocol;
+//! `GET /v1/models/{id}/stream` (WebSocket): the upgrade and its session permit, and the
+//! adapter from the socket to the transport-independent session loop
+//! ([`crate::session::engine`]).
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -17,12 +13,13 @@ use axum::response::{IntoResponse, Response};
 use futures_util::{SinkExt, StreamExt};
 use tokio::sync::OwnedSemaphorePermit;
 
-use super::AppState;
-use super::problem::Problem;
-use super::routes::AppStateRef;
-use super::routes::models::find_ready;
+use super::AppStateRef;
+use super::models::find_ready;
+use crate::server::AppState;
+use crate::server::problem::Problem;
 use crate::classify::DecisionOverrides;
-use engine::{Inbound, Outbound, SessionOptions};
+use crate::session::engine::{self, Inbound, Outbound, SessionOptions};
+use crate::session::protocol;
 
 /// `GET /v1/models/{id}/stream`: 404 / 409 before the upgrade for an unknown or unready
 /// model, 503 when the server holds its limit of sessions; query parameters override the
@@ -68,11 +65,11 @@ pub async fn handler(
         }))
 }
 
-type UpgradeRequest =
+pub(crate) type UpgradeRequest =
     Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>;
 
 /// 426 for a request that is not a WebSocket upgrade.
-fn require_upgrade(upgrade: UpgradeRequest) -> Result<WebSocketUpgrade, Problem> {
+pub(crate) fn require_upgrade(upgrade: UpgradeRequest) -> Result<WebSocketUpgrade, Problem> {
     upgrade.map_err(|e| {
         Problem::new(
             StatusCode::UPGRADE_REQUIRED,
@@ -83,7 +80,7 @@ fn require_upgrade(upgrade: UpgradeRequest) -> Result<WebSocketUpgrade, Problem>
 }
 
 /// One of the `HANDOVER_MAX_SESSIONS` permits (sessions and watchers), or the 503 to answer.
-fn session_permit(state: &AppStateRef) -> Result<OwnedSemaphorePermit, Response> {
+pub(crate) fn session_permit(state: &AppStateRef) -> Result<OwnedSemaphorePermit, Response> {
     state.sessions.clone().try_acquire_owned().map_err(|_| {
         let mut response = Problem::new(
             StatusCode::SERVICE_UNAVAILABLE,
@@ -103,7 +100,7 @@ fn session_permit(state: &AppStateRef) -> Result<OwnedSemaphorePermit, Response>
 
 async fn serve_socket(
     socket: WebSocket,
-    model: Arc<super::registry::ReadyModel>,
+    model: Arc<crate::server::registry::ReadyModel>,
     options: SessionOptions,
     state: Arc<AppState>,
 ) {

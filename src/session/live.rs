@@ -239,14 +239,14 @@ struct Watching<'a> {
 pub async fn watch(
     state: AppStateRef,
     Path(id): Path<String>,
-    upgrade: super::UpgradeRequest,
+    upgrade: crate::server::routes::stream::UpgradeRequest,
 ) -> Result<Response, Problem> {
     let live = state
         .live
         .get(&id)
         .ok_or_else(|| Problem::not_found("open session", &id))?;
-    let upgrade = super::require_upgrade(upgrade)?;
-    let permit = match super::session_permit(&state) {
+    let upgrade = crate::server::routes::stream::require_upgrade(upgrade)?;
+    let permit = match crate::server::routes::stream::session_permit(&state) {
         Ok(permit) => permit,
         Err(refused) => return Ok(refused),
     };

@@ -29,7 +29,7 @@ use crate::classify::DecisionParams;
 use crate::dataset::SampleDoc;
 use crate::server::metrics::Metrics;
 use crate::server::registry::ReadyModel;
-use crate::server::session::Session;
+use super::Session;
 
 /// A frame from the client.
 #[derive(Debug, Clone, PartialEq, Eq)]

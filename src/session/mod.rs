@@ -1,19 +1,31 @@
-//! One classified pose stream on a ready model: per-sample validation, the classifier update
-//! (paper section III), events, and after nomination the rollout of the nominated condition's
-//! GP over the phase-estimated horizon. `POST /v1/models/{id}/predict` replays a partial
-//! trajectory through one; streaming sessions keep one open.
+//! Sessions: one classified pose stream on a ready model. [`Session`] holds the per-stream
+//! state: per-sample validation, the classifier update (paper section III), events, and after
+//! nomination the rollout of the nominated condition's GP over the phase-estimated horizon.
+//! `POST /v1/models/{id}/predict` replays a partial trajectory through one; streaming
+//! sessions keep one open.
+//!
+//! - [`protocol`]: the JSON frames of a streaming session, both ways.
+//! - [`engine`]: the streaming session loop, generic over the transport.
+//! - [`live`]: the open sessions, and the watcher loop that copies one session's frames.
+//!
+//! Nothing here knows HTTP: the server upgrades the connection and hands the loops a
+//! `Stream` and a `Sink` ([`crate::server::routes::stream`]).
+
+pub mod engine;
+pub mod live;
+pub mod protocol;
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use super::registry::ReadyModel;
 use crate::classify::{Decision, DecisionParams, Event, Stream};
 use crate::dataset::{SampleDoc, SampleIssue, check_sample};
 use crate::final_pose::{DEFAULT_LAG_S, Observed, Observer};
 use crate::geometry::Pose;
 use crate::predict::{PredictedPose, RolloutScratch, StdStride, rollout_into};
+use crate::server::registry::ReadyModel;
 
 /// Variances along a served rollout are computed every this many steps (each costs
 /// `O(n^2)` per output; the means in between cost `O(n)`).
