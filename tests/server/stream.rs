@@ -357,7 +357,7 @@ async fn the_replay_client_prints_the_nomination_with_latencies() {
     server.stop().await;
 }
 
-/// `examples/stream.py` (needs `pip install websockets`, which `.ci/run` does) runs against a
+/// `examples/stream.py` (needs `pip install websockets`, which `tests/run` does) runs against a
 /// real server and reports the nomination.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_python_example_streams_a_trajectory() {

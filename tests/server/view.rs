@@ -2,7 +2,7 @@
 //! from, and the page itself driven in headless Chromium (`tests/view/e2e.mjs`, Playwright).
 //!
 //! The browser test needs Debian's `chromium` and `npm ci --prefix tests/view` (playwright-core);
-//! `.ci/run` installs both. It saves a screenshot to `target/artifacts/view-replay.png`.
+//! `tests/run` installs both. It saves a screenshot to `target/artifacts/view-replay.png`.
 
 use std::path::Path;
 
@@ -136,7 +136,7 @@ async fn a_replay_in_chromium_plots_the_nominated_condition() {
     let modules = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/view/node_modules");
     assert!(
         Path::new(modules).join("playwright-core").is_dir(),
-        "run `npm ci --prefix tests/view` (and install Debian's chromium) for this test"
+        "run the suite with `tests/run`, which installs playwright-core and chromium"
     );
     let _ = std::fs::remove_file(SCREENSHOT);
     let local = tempfile::NamedTempFile::new().expect("temp file");
