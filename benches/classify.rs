@@ -179,15 +179,12 @@ fn bench_search(training: &TrainingSet, held: &[Held]) {
 }
 
 fn main() {
-    // `cargo test --all-targets` runs bench binaries too, without `--bench`: nothing to do then.
-    if !std::env::args().any(|a| a == "--bench") {
-        return;
-    }
     let args: Vec<String> = std::env::args()
         .skip(1)
         .filter(|a| !a.starts_with('-'))
         .collect();
     let want = |s: &str| args.is_empty() || args.iter().any(|a| a == s);
+    // `cargo test --all-targets` runs bench binaries without `--bench`: a quick check then.
     let quick = !std::env::args().any(|a| a == "--bench");
     let training = set(0, 15);
     let mut held = held_out(&set(1, 3));

@@ -50,7 +50,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::classify::TrajectoryIndex;
 use crate::classify::kinematics::{History, trajectory_velocities};
-use crate::geometry::PackedPose;
+use crate::geometry::{PackedPose, mean_orientation};
 
 /// Features per output block.
 pub const FEATURES: usize = 10;
@@ -183,23 +183,6 @@ fn rotation_features(
     [
         c[0], c[1], c[2], s[0], s[1], s[2], v[0], v[1], v[2], elapsed,
     ]
-}
-
-/// The chordal L2 mean of unit quaternions (signs brought onto the first one's hemisphere).
-pub fn mean_orientation<'a>(
-    qs: impl Iterator<Item = &'a UnitQuaternion<f64>>,
-) -> UnitQuaternion<f64> {
-    let mut sum = nalgebra::Vector4::zeros();
-    let mut reference: Option<nalgebra::Vector4<f64>> = None;
-    for q in qs {
-        let r = *reference.get_or_insert(q.coords);
-        let s = if r.dot(&q.coords) < 0.0 { -1.0 } else { 1.0 };
-        sum += q.coords * s;
-    }
-    if sum.norm() == 0.0 {
-        return UnitQuaternion::identity();
-    }
-    UnitQuaternion::from_quaternion(Quaternion::from(sum))
 }
 
 /// One training row: trajectory, features and target.

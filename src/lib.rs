@@ -14,14 +14,20 @@
 //!   prediction, one GP per condition and output.
 //! - [`classify`]: the streaming classifier: closest-pose search, similarities, decision rules.
 //! - [`evaluate`]: replay of held-out trajectories, SPEC 7 metrics, seeded folds.
-//! - [`model`]: a fitted model (GPs, classifier index, options), versioned on disk.
-//! - [`predict`]: the rollout of the nominated condition's GP (the predicted trajectory).
+//! - [`model`]: a fitted model (GPs, classifier index, options), versioned on disk, and
+//!   [`model::ReadyModel`], a model with its classifier built.
+//! - [`predict`]: the rollout of the nominated condition's GP (the predicted trajectory) and the
+//!   predicted final pose: the one prediction the service serves and [`evaluate`] measures.
 //! - [`final_pose`]: the predicted final hand pose, a per-condition, per-phase regression on the
 //!   observed motion.
-//! - [`server`]: the HTTP service: registry on disk, fit workers, routes, problems, metrics.
+//! - [`session`]: one classified stream on a ready model, the streaming loop and its protocol,
+//!   the open sessions and their watchers; generic over the transport, no HTTP.
+//! - [`server`]: the HTTP service: settings, route table and handlers (the WebSocket upgrades
+//!   included), registry on disk, fit workers, problems, metrics.
 //! - [`cli`]: the `handover` command line, one file per subcommand.
 //!
-//! The maths knows nothing of the network; the service modules sit on top of it.
+//! The maths knows nothing of the network; [`session`] sits on it and knows nothing of HTTP
+//! or storage; [`server`] and [`cli`] sit on top.
 
 pub mod classify;
 pub mod cli;

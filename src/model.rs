@@ -10,7 +10,7 @@ use crate::classify::{Classifier, ConditionIndex, DecisionParams, Similarity, Tr
 use crate::dataset::{Condition, TrainingSet};
 use crate::evaluate::calibrate::{Calibration, calibrate};
 use crate::final_pose::{DEFAULT_LAG_S, FinalPose, FinalPoseEstimator, Observed};
-use crate::geometry::{PackedPose, Pose, d_arc};
+use crate::geometry::{PackedPose, Pose, d_arc, mean_orientation};
 use crate::gp::{ConditionGp, FitOptions, GpError, Hyperparameters, KernelKind, fit_conditions};
 
 /// Version of the model file format; a file of another version is refused with a clear error.
@@ -77,9 +77,9 @@ impl Default for ModelOptions {
     }
 }
 
-/// Most GP inputs a model may condition on: fitting is `O(n^3)` per output, and 5,000 points
-/// already take minutes (BENCHMARKS.md).
-pub const MAX_MODEL_POINTS: usize = 5_000;
+/// Most GP inputs a model may condition on ([`crate::gp::MAX_POINTS`], which a GP file is
+/// checked against).
+pub const MAX_MODEL_POINTS: usize = crate::gp::MAX_POINTS;
 /// Most optimiser starts and iterations per output.
 pub const MAX_STARTS: usize = 16;
 pub const MAX_ITER: usize = 10_000;
@@ -197,6 +197,20 @@ pub enum ModelError {
     Parse(#[from] serde_json::Error),
 }
 
+/// A ready model and its classifier, built once and shared by every request and session.
+#[derive(Debug)]
+pub struct ReadyModel {
+    pub model: Model,
+    pub classifier: Classifier,
+}
+
+impl ReadyModel {
+    pub fn new(model: Model) -> Self {
+        let classifier = model.classifier();
+        Self { model, classifier }
+    }
+}
+
 impl Model {
     /// Fits every condition's GP (in parallel) and indexes the training poses.
     pub fn fit(
@@ -269,6 +283,9 @@ impl Model {
 
     /// Checks what deserialisation cannot: the model is internally consistent, so serving it
     /// cannot fail on an index or a non-finite number (a model file may come from anywhere).
+    /// Requires at least one condition, unique labels, trajectories with as many increasing,
+    /// finite times as finite poses, valid options, and final-pose estimators (where present)
+    /// that are finite, have bins and share one velocity lag.
     pub fn check(&self) -> Result<(), InvalidOption> {
         let bad = |pointer: String, message: &str| {
             Err(InvalidOption {
@@ -323,6 +340,13 @@ impl Model {
                         "the final-pose estimator has no bins, a non-finite number or a zero scale",
                     );
                 }
+                // One observer per stream serves every condition: one velocity lag.
+                if e.lag_s != self.final_pose_lag() {
+                    return bad(
+                        format!("/conditions/{c}/final_pose/lag_s"),
+                        "every condition's final-pose estimator must use the same lag_s",
+                    );
+                }
             }
             for (j, (poses, times)) in cond.trajectories.iter().zip(&cond.times).enumerate() {
                 if poses.is_empty() || poses.len() != times.len() {
@@ -347,6 +371,17 @@ impl Model {
             }
         }
         Ok(())
+    }
+
+    /// The velocity lag of the final-pose regression (seconds): the one every condition's
+    /// estimator was fitted with ([`Model::check`] requires them equal), else
+    /// [`DEFAULT_LAG_S`]. A session's [`crate::final_pose::Observer`] and the evaluation's
+    /// recorded velocities both use it.
+    pub fn final_pose_lag(&self) -> f64 {
+        self.conditions
+            .iter()
+            .find_map(|c| c.final_pose.as_ref().map(|e| e.lag_s))
+            .unwrap_or(DEFAULT_LAG_S)
     }
 
     pub fn labels(&self) -> Vec<String> {
@@ -399,21 +434,7 @@ pub fn final_pose_spread(condition: &Condition) -> PoseSpread {
         .map(|p| p.position)
         .sum::<nalgebra::Vector3<f64>>()
         / n;
-    // Mean orientation: the normalised sum of quaternions brought onto one hemisphere
-    // (the chordal L2 mean; adequate for the small spreads of one condition).
-    let reference = finals
-        .first()
-        .map_or(nalgebra::UnitQuaternion::identity(), |p| p.orientation);
-    let mut sum = nalgebra::Vector4::zeros();
-    for p in &finals {
-        let s = if reference.coords.dot(&p.orientation.coords) < 0.0 {
-            -1.0
-        } else {
-            1.0
-        };
-        sum += p.orientation.coords * s;
-    }
-    let mean = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::from(sum));
+    let mean = mean_orientation(finals.iter().map(|p| &p.orientation));
     PoseSpread {
         position_m: finals
             .iter()

@@ -5,11 +5,18 @@
 //! the current rolled-out pose and `dt` the condition's median sample period. Each predicted
 //! pose carries the predictive standard deviation of the six velocities at the pose it was
 //! reached from (latent, i.e. without `sigma_n`).
+//!
+//! [`predict_into`] is the one prediction the service serves and the evaluation measures:
+//! the rollout, then the predicted final hand pose, the condition's final-pose regression on
+//! the observed motion ([`crate::final_pose`]) where the model has one, else the rollout's
+//! last pose.
 
 use serde::{Deserialize, Serialize};
 
+use crate::final_pose::{FinalPose, Observed};
 use crate::geometry::{Pose, rollout_step};
 use crate::gp::{ConditionGp, PredictScratch, Prediction};
+use crate::model::ConditionModel;
 
 /// One predicted pose.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -80,5 +87,54 @@ pub fn rollout_into(
             orientation: pose.orientation_array(),
             velocity_std: std,
         });
+    }
+}
+
+/// What [`predict_into`] predicts besides the rollout's poses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outlook {
+    /// The rollout's last pose (the start pose at `t0`, std 0, for a horizon of 0).
+    pub rollout_end: PredictedPose,
+    /// The condition's final-pose regression on the observed motion; `None` for a model
+    /// without one or without an observation.
+    pub regression: Option<FinalPose>,
+}
+
+impl Outlook {
+    /// The predicted final hand pose: the regression's where there is one, else the
+    /// rollout's last pose.
+    pub fn final_pose(&self) -> Pose {
+        self.regression
+            .as_ref()
+            .map_or(self.rollout_end.pose(), |f| {
+                Pose::from_arrays(f.position, f.orientation)
+            })
+    }
+}
+
+/// The prediction of `condition` from `start` at `t0`: the rollout over `horizon` steps into
+/// `out` (as [`rollout_into`]) and the predicted final pose for `observed` (the motion so
+/// far, [`crate::final_pose::Observer`]). Allocates nothing when `out` has capacity.
+#[allow(clippy::too_many_arguments)]
+pub fn predict_into(
+    condition: &ConditionModel,
+    start: &Pose,
+    t0: f64,
+    horizon: usize,
+    observed: Option<&Observed>,
+    std_stride: StdStride,
+    scratch: &mut RolloutScratch,
+    out: &mut Vec<PredictedPose>,
+) -> Outlook {
+    rollout_into(&condition.gp, start, t0, horizon, std_stride, scratch, out);
+    let rollout_end = out.last().copied().unwrap_or(PredictedPose {
+        t: t0,
+        position: start.position_array(),
+        orientation: start.orientation_array(),
+        velocity_std: [0.0; 6],
+    });
+    Outlook {
+        rollout_end,
+        regression: observed.and_then(|o| condition.predict_final(o)),
     }
 }

@@ -9,7 +9,7 @@ use std::sync::{Arc, OnceLock};
 use handover::dataset::synth::{SynthOptions, generate};
 use handover::dataset::{Format, Limits, SampleDoc, read_training_set, write_csv};
 use handover::model::Model;
-use handover::server::registry::ReadyModel;
+use handover::model::ReadyModel;
 use handover::session::Session;
 use handover::session::protocol;
 use proptest::prelude::*;

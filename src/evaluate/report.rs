@@ -23,8 +23,56 @@ use crate::classify::{DecisionParams, Similarity};
 use crate::dataset::TrainingSet;
 use crate::final_pose::observed_at;
 use crate::geometry::{PackedPose, Pose, d_mag, rollout_step};
+use crate::model::ConditionModel;
 use crate::model::{Model, ModelError, ModelOptions, PoseSpread, rotation_error_deg};
-use crate::predict::{RolloutScratch, StdStride, rollout_into};
+use crate::predict::{Outlook, PredictedPose, RolloutScratch, StdStride, predict_into};
+
+/// A recorded trajectory as the evaluation replays it, with the velocities the final-pose
+/// regression observes (the model's one lag, [`Model::final_pose_lag`]).
+#[derive(Debug)]
+pub struct Recorded<'a> {
+    poses: &'a [Pose],
+    packed: &'a [PackedPose],
+    t: &'a [f64],
+    velocities: Vec<[f64; 6]>,
+}
+
+impl<'a> Recorded<'a> {
+    pub fn new(model: &Model, poses: &'a [Pose], packed: &'a [PackedPose], t: &'a [f64]) -> Self {
+        Self {
+            poses,
+            packed,
+            t,
+            velocities: trajectory_velocities(packed, t, model.final_pose_lag()),
+        }
+    }
+
+    /// What the service predicts for `condition` after sample `from` (0-based) at `phase`
+    /// over `horizon` steps: the same [`predict_into`] a session runs, from what a session
+    /// fed samples `0..=from` observes. Variances are not computed (they change neither the
+    /// rollout nor the final pose).
+    pub fn prediction(
+        &self,
+        condition: &ConditionModel,
+        from: usize,
+        horizon: usize,
+        phase: f64,
+        scratch: &mut RolloutScratch,
+        out: &mut Vec<PredictedPose>,
+    ) -> Outlook {
+        let observed = observed_at(self.packed, self.t, &self.velocities, from, phase);
+        predict_into(
+            condition,
+            &self.poses[from],
+            self.t[from],
+            horizon,
+            Some(&observed),
+            StdStride(0),
+            scratch,
+            out,
+        )
+    }
+}
 
 /// Settings an evaluation ran with.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -201,35 +249,22 @@ impl Accumulator {
                     }
                     let mut rollout_scratch = RolloutScratch::new(gp);
                     let truth_final = traj.poses[traj.poses.len() - 1];
-                    let mut rollout_end = |from: usize, horizon: usize| {
-                        let start = traj.poses[from];
-                        rollout_into(
-                            gp,
-                            &start,
-                            traj.t[from],
+                    let recorded = Recorded::new(model, &traj.poses, &packed, &traj.t);
+                    // The served prediction after sample `from` (0-based) at `phase`: its
+                    // final pose and its rollout's last pose.
+                    let mut predict = |from: usize, horizon: usize, phase: f64| {
+                        let outlook = recorded.prediction(
+                            &model.conditions[nominated],
+                            from,
                             horizon,
-                            StdStride(0),
+                            phase,
                             &mut rollout_scratch,
                             &mut rollout,
                         );
-                        rollout.last().map_or(start, |p| p.pose())
+                        (outlook.final_pose(), outlook.rollout_end.pose())
                     };
-                    let condition = &model.conditions[nominated];
-                    let velocities = condition
-                        .final_pose
-                        .as_ref()
-                        .map(|e| trajectory_velocities(&packed, &traj.t, e.lag_s));
-                    // The product's final pose after sample `from` (0-based) at `phase`.
-                    let predicted_final = |from: usize, phase: f64, rolled: Pose| match &velocities
-                    {
-                        Some(v) => condition
-                            .predict_final(&observed_at(&packed, &traj.t, v, from, phase))
-                            .map_or(rolled, |f| Pose::from_arrays(f.position, f.orientation)),
-                        None => rolled,
-                    };
-                    let rolled = rollout_end(step - 1, horizon);
                     let phase = outcome.nomination_phase.unwrap_or(0.0);
-                    let predicted = predicted_final(step - 1, phase, rolled);
+                    let (predicted, rolled) = predict(step - 1, horizon, phase);
                     self.pos_err += (predicted.position - truth_final.position).norm();
                     self.rot_err +=
                         rotation_error_deg(&predicted.orientation, &truth_final.orientation);
@@ -244,8 +279,7 @@ impl Accumulator {
                             (outcome.horizons_at[c], outcome.phases_at[c])
                         {
                             let at = ((f * len as f64).ceil() as usize).clamp(1, len);
-                            let rolled = rollout_end(at - 1, h);
-                            let p = predicted_final(at - 1, phase, rolled);
+                            let (p, rolled) = predict(at - 1, h, phase);
                             self.refreshed[c].0 += (p.position - truth_final.position).norm();
                             self.refreshed[c].1 += 1;
                             self.refreshed_rollout[c].0 +=

@@ -227,5 +227,24 @@ fn wxyz(q: &Quaternion<f64>) -> [f64; 4] {
     [q.w, q.i, q.j, q.k]
 }
 
+/// The chordal L2 mean of unit quaternions (signs brought onto the first one's hemisphere;
+/// adequate for the small spreads of one condition); the identity for none, or for a sum
+/// that cancels to zero.
+pub fn mean_orientation<'a>(
+    qs: impl Iterator<Item = &'a UnitQuaternion<f64>>,
+) -> UnitQuaternion<f64> {
+    let mut sum = nalgebra::Vector4::zeros();
+    let mut reference: Option<nalgebra::Vector4<f64>> = None;
+    for q in qs {
+        let r = *reference.get_or_insert(q.coords);
+        let s = if r.dot(&q.coords) < 0.0 { -1.0 } else { 1.0 };
+        sum += q.coords * s;
+    }
+    if sum.norm() == 0.0 {
+        return UnitQuaternion::identity();
+    }
+    UnitQuaternion::from_quaternion(Quaternion::from(sum))
+}
+
 #[cfg(test)]
 mod tests;

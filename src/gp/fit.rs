@@ -254,7 +254,7 @@ fn fit_condition_inner(
     match opts.kernel {
         KernelKind::Auto => match prepared.fit(KernelKind::Paper, opts, tick) {
             Ok(mut gp) => {
-                gp.kernel_reason = format!(
+                gp.doc.kernel_reason = format!(
                     "auto: paper kernel kept, all {OUTPUTS} Gram matrices factored within the \
                      jitter rule (largest jitter {:e})",
                     gp.jitter.iter().fold(0.0f64, |a, b| a.max(*b))
@@ -274,7 +274,7 @@ fn fit_condition_inner(
                 );
                 match prepared.fit(KernelKind::Product, opts, tick) {
                     Ok(mut gp) => {
-                        gp.kernel_reason = format!("auto: product kernel, {paper_failure}");
+                        gp.doc.kernel_reason = format!("auto: product kernel, {paper_failure}");
                         Ok(gp)
                     }
                     // A Gaussian of the geodesic angle is not positive definite on the sphere
@@ -286,7 +286,7 @@ fn fit_condition_inner(
                     }) => {
                         retry();
                         let mut gp = prepared.fit(KernelKind::Chordal, opts, tick)?;
-                        gp.kernel_reason = format!(
+                        gp.doc.kernel_reason = format!(
                             "auto: chordal kernel, {paper_failure}, and the product kernel's of \
                              output {output} neither (pivot {smallest_pivot:e})"
                         );
@@ -299,7 +299,7 @@ fn fit_condition_inner(
         },
         kind => {
             let mut gp = prepared.fit(kind, opts, tick)?;
-            gp.kernel_reason = format!("{kind:?} kernel requested").to_lowercase();
+            gp.doc.kernel_reason = format!("{kind:?} kernel requested").to_lowercase();
             Ok(gp)
         }
     }

@@ -36,6 +36,10 @@ use crate::geometry::motion::MotionError;
 /// Number of GP outputs: three rotational and three translational velocities.
 pub const OUTPUTS: usize = 6;
 
+/// Most inputs one GP may condition on: fitting is `O(n^3)` per output, and 5,000 points
+/// already take minutes (BENCHMARKS.md).
+pub const MAX_POINTS: usize = 5_000;
+
 /// Why a condition's GP could not be fitted or rebuilt.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum GpError {

@@ -54,41 +54,38 @@ pub struct ConditionGpDoc {
     pub kernel_reason: String,
     pub points_used: usize,
     pub points_total: usize,
+    /// Inputs the hyperparameters were optimised on (a subset of the `points_used`).
     pub hyper_points: usize,
+    /// The absolute jitter each output's Gram matrix needed.
     pub jitter: [f64; OUTPUTS],
     pub hyper: [Hyperparameters; OUTPUTS],
+    /// Log marginal likelihood of the stored model (all `points_used` inputs) at the fitted
+    /// hyperparameters.
     pub lml: [f64; OUTPUTS],
+    /// The condition's median sample period in seconds (the rollout step).
     pub dt: f64,
     pub options: FitOptions,
     pub inputs: Vec<PackedPose>,
     pub targets: Vec<[f64; OUTPUTS]>,
 }
 
-/// One condition's six GPs, ready to predict.
-///
-/// Fields are the stored description ([`ConditionGpDoc`]); `lml` is the log marginal
-/// likelihood of the stored model (all `points_used` inputs) at the fitted hyperparameters,
-/// `jitter` the absolute jitter each output's Gram matrix needed, `dt` the condition's median
-/// sample period in seconds (the rollout step).
+/// One condition's six GPs, ready to predict: the stored description ([`ConditionGpDoc`],
+/// read through `Deref`, never changed after the factors are built) and the matrices derived
+/// from it.
 #[derive(Serialize, Deserialize, Debug)]
 #[serde(try_from = "ConditionGpDoc", into = "ConditionGpDoc")]
 pub struct ConditionGp {
-    pub label: String,
-    pub kernel: KernelKind,
-    pub kernel_reason: String,
-    pub points_used: usize,
-    pub points_total: usize,
-    /// Inputs the hyperparameters were optimised on (a subset of the `points_used`).
-    pub hyper_points: usize,
-    pub jitter: [f64; OUTPUTS],
-    pub hyper: [Hyperparameters; OUTPUTS],
-    pub lml: [f64; OUTPUTS],
-    pub dt: f64,
-    pub options: FitOptions,
-    inputs: Vec<PackedPose>,
-    targets: Vec<[f64; OUTPUTS]>,
+    pub(super) doc: ConditionGpDoc,
     derived: Derived,
     clipped: AtomicU64,
+}
+
+impl std::ops::Deref for ConditionGp {
+    type Target = ConditionGpDoc;
+
+    fn deref(&self) -> &ConditionGpDoc {
+        &self.doc
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -106,19 +103,7 @@ struct Derived {
 impl Clone for ConditionGp {
     fn clone(&self) -> Self {
         Self {
-            label: self.label.clone(),
-            kernel: self.kernel,
-            kernel_reason: self.kernel_reason.clone(),
-            points_used: self.points_used,
-            points_total: self.points_total,
-            hyper_points: self.hyper_points,
-            jitter: self.jitter,
-            hyper: self.hyper,
-            lml: self.lml,
-            dt: self.dt,
-            options: self.options.clone(),
-            inputs: self.inputs.clone(),
-            targets: self.targets.clone(),
+            doc: self.doc.clone(),
             derived: self.derived.clone(),
             clipped: AtomicU64::new(self.clipped.load(Ordering::Relaxed)),
         }
@@ -127,21 +112,7 @@ impl Clone for ConditionGp {
 
 impl From<ConditionGp> for ConditionGpDoc {
     fn from(gp: ConditionGp) -> Self {
-        Self {
-            label: gp.label,
-            kernel: gp.kernel,
-            kernel_reason: gp.kernel_reason,
-            points_used: gp.points_used,
-            points_total: gp.points_total,
-            hyper_points: gp.hyper_points,
-            jitter: gp.jitter,
-            hyper: gp.hyper,
-            lml: gp.lml,
-            dt: gp.dt,
-            options: gp.options,
-            inputs: gp.inputs,
-            targets: gp.targets,
-        }
+        gp.doc
     }
 }
 
@@ -162,11 +133,11 @@ impl TryFrom<ConditionGpDoc> for ConditionGp {
                 doc.targets.len()
             )));
         }
-        if doc.inputs.len() > crate::model::MAX_MODEL_POINTS {
+        if doc.inputs.len() > super::MAX_POINTS {
             return Err(invalid(format!(
                 "{} inputs, more than the limit of {}",
                 doc.inputs.len(),
-                crate::model::MAX_MODEL_POINTS
+                super::MAX_POINTS
             )));
         }
         if !(doc.dt.is_finite() && doc.dt > 0.0) {
@@ -248,19 +219,7 @@ impl ConditionGp {
         }
         let soa = std::array::from_fn(|c| doc.inputs.iter().map(|x| x[c]).collect());
         Self {
-            label: doc.label,
-            kernel: doc.kernel,
-            kernel_reason: doc.kernel_reason,
-            points_used: doc.points_used,
-            points_total: doc.points_total,
-            hyper_points: doc.hyper_points,
-            jitter,
-            hyper: doc.hyper,
-            lml: doc.lml,
-            dt: doc.dt,
-            options: doc.options,
-            inputs: doc.inputs,
-            targets: doc.targets,
+            doc: ConditionGpDoc { jitter, ..doc },
             derived: Derived {
                 soa,
                 alpha_sf2,

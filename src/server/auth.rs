@@ -18,7 +18,7 @@ use axum::response::{IntoResponse, Response};
 use subtle::ConstantTimeEq;
 
 use super::AppState;
-use super::problem::Problem;
+use super::problem::{Kind, Problem};
 
 /// Shortest token accepted, so that a token cannot be guessed.
 pub const MIN_TOKEN_LEN: usize = 16;
@@ -41,9 +41,9 @@ impl std::fmt::Debug for Auth {
 
 impl Auth {
     /// `tokens` empty: no authentication.
-    pub fn new(tokens: &[String], reads: bool) -> Self {
+    pub fn new(tokens: &[crate::server::config::Secret], reads: bool) -> Self {
         Self {
-            tokens: tokens.iter().map(|t| t.as_bytes().to_vec()).collect(),
+            tokens: tokens.iter().map(|t| t.0.as_bytes().to_vec()).collect(),
             reads,
         }
     }
@@ -159,7 +159,7 @@ pub async fn require(
                 "this request needs an Authorization: Bearer token (HANDOVER_API_TOKEN)"
             };
             let mut response =
-                Problem::new(StatusCode::UNAUTHORIZED, "unauthorized", detail).into_response();
+                Problem::new(StatusCode::UNAUTHORIZED, Kind::Unauthorized, detail).into_response();
             response.headers_mut().insert(
                 header::WWW_AUTHENTICATE,
                 HeaderValue::from_static("Bearer realm=\"handover\""),
@@ -172,16 +172,17 @@ pub async fn require(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::server::config::Secret;
 
     #[test]
     fn tokens_guard_writes_and_optionally_reads() {
         let open = Auth::new(&[], true);
         assert!(!open.needed(&Method::POST, "/v1/models"));
-        let writes = Auth::new(&["a".repeat(16)], false);
+        let writes = Auth::new(&[Secret("a".repeat(16))], false);
         assert!(writes.needed(&Method::POST, "/v1/models"));
         assert!(writes.needed(&Method::DELETE, "/v1/models/x"));
         assert!(!writes.needed(&Method::GET, "/v1/models"));
-        let all = Auth::new(&["a".repeat(16)], true);
+        let all = Auth::new(&[Secret("a".repeat(16))], true);
         assert!(all.needed(&Method::GET, "/v1/models/x/stream"));
         assert!(!all.needed(&Method::GET, "/healthz"));
         assert!(all.accepts("a".repeat(16).as_bytes()));

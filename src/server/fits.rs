@@ -1,10 +1,13 @@
 //! The fit worker pool: a bounded queue and a fixed number of worker threads, off the async
 //! runtime. A fit uses rayon inside (one GP per condition in parallel); `workers` bounds how
 //! many fits run at once, `queue` how many wait. A full queue is refused, never blocked on.
+//!
+//! A place is taken ([`FitPool::reserve`]) before the model's record is written, so that a
+//! refused fit leaves nothing on disk.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::atomic::Ordering;
-use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc::{Receiver, Sender, channel};
 use std::sync::{Arc, Mutex};
 use std::thread;
 use std::time::Instant;
@@ -20,16 +23,58 @@ pub struct FitJob {
     pub set: Arc<StoredSet>,
 }
 
-/// The queue was full; the job is handed back.
-#[derive(Debug)]
-pub struct QueueFull(pub FitJob);
+/// Every worker is busy and `queue` fits are already waiting.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct QueueFull;
 
 /// Handle to the workers.
 #[derive(Debug)]
 pub struct FitPool {
-    sender: SyncSender<FitJob>,
+    sender: Sender<FitJob>,
     queue: usize,
+    workers: usize,
+    /// Fits reserved, waiting or running; at most `workers + queue`.
+    outstanding: Arc<AtomicUsize>,
+    registry: Arc<Registry>,
     metrics: Arc<Metrics>,
+}
+
+/// A place for one fit, held from before its record is written until it is submitted; a
+/// place that is dropped unused is given back.
+#[derive(Debug)]
+pub struct FitPlace<'a> {
+    pool: &'a FitPool,
+    submitted: bool,
+}
+
+impl FitPlace<'_> {
+    /// Queues the fit in the place taken for it.
+    pub fn submit(mut self, job: FitJob) {
+        self.submitted = true;
+        let pool = self.pool;
+        pool.metrics.fits_queued.fetch_add(1, Ordering::Relaxed);
+        if let Err(unsent) = pool.sender.send(job) {
+            // Only when no worker thread could be started.
+            pool.metrics.fits_queued.fetch_sub(1, Ordering::Relaxed);
+            pool.outstanding.fetch_sub(1, Ordering::AcqRel);
+            tracing::error!("no fit worker is running; the fit is not run");
+            let error = Some("internal error: no fit worker is running".to_string());
+            if let Err(e) = pool
+                .registry
+                .set_status(&unsent.0.entry, Status::Failed, error)
+            {
+                tracing::error!(error = %e, "cannot record the failure");
+            }
+        }
+    }
+}
+
+impl Drop for FitPlace<'_> {
+    fn drop(&mut self) {
+        if !self.submitted {
+            self.pool.outstanding.fetch_sub(1, Ordering::AcqRel);
+        }
+    }
 }
 
 impl FitPool {
@@ -40,15 +85,19 @@ impl FitPool {
         registry: Arc<Registry>,
         metrics: Arc<Metrics>,
     ) -> Self {
-        let (sender, receiver) = sync_channel::<FitJob>(queue);
+        // Unbounded: `outstanding` bounds it.
+        let (sender, receiver) = channel::<FitJob>();
         let receiver = Arc::new(Mutex::new(receiver));
-        for w in 0..workers.max(1) {
+        let outstanding = Arc::new(AtomicUsize::new(0));
+        let workers = workers.max(1);
+        for w in 0..workers {
             let receiver = receiver.clone();
             let registry = registry.clone();
             let metrics = metrics.clone();
+            let outstanding = outstanding.clone();
             let spawned = thread::Builder::new()
                 .name(format!("fit-{w}"))
-                .spawn(move || worker(&receiver, &registry, &metrics));
+                .spawn(move || worker(&receiver, &registry, &metrics, &outstanding));
             if let Err(e) = spawned {
                 tracing::error!(error = %e, "cannot start a fit worker");
             }
@@ -56,6 +105,9 @@ impl FitPool {
         Self {
             sender,
             queue,
+            workers,
+            outstanding,
+            registry,
             metrics,
         }
     }
@@ -65,21 +117,33 @@ impl FitPool {
         self.queue
     }
 
-    /// Queues a fit, or hands it back when `queue` fits are already waiting.
-    pub fn submit(&self, job: FitJob) -> Result<(), QueueFull> {
-        self.metrics.fits_queued.fetch_add(1, Ordering::Relaxed);
-        match self.sender.try_send(job) {
-            Ok(()) => Ok(()),
-            Err(TrySendError::Full(job) | TrySendError::Disconnected(job)) => {
-                self.metrics.fits_queued.fetch_sub(1, Ordering::Relaxed);
+    /// A place for one more fit, unless every worker is busy and `queue` fits already wait.
+    pub fn reserve(&self) -> Result<FitPlace<'_>, QueueFull> {
+        let limit = self.workers + self.queue;
+        let taken = self
+            .outstanding
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
+                (n < limit).then_some(n + 1)
+            });
+        match taken {
+            Ok(_) => Ok(FitPlace {
+                pool: self,
+                submitted: false,
+            }),
+            Err(_) => {
                 self.metrics.fits_rejected.fetch_add(1, Ordering::Relaxed);
-                Err(QueueFull(job))
+                Err(QueueFull)
             }
         }
     }
 }
 
-fn worker(receiver: &Mutex<Receiver<FitJob>>, registry: &Registry, metrics: &Metrics) {
+fn worker(
+    receiver: &Mutex<Receiver<FitJob>>,
+    registry: &Registry,
+    metrics: &Metrics,
+    outstanding: &AtomicUsize,
+) {
     loop {
         let job = {
             let receiver = receiver.lock().unwrap_or_else(|e| e.into_inner());
@@ -89,13 +153,13 @@ fn worker(receiver: &Mutex<Receiver<FitJob>>, registry: &Registry, metrics: &Met
             }
         };
         metrics.fits_queued.fetch_sub(1, Ordering::Relaxed);
-        if job.entry.is_deleted() {
-            continue;
+        if !job.entry.is_deleted() {
+            metrics.fits_running.fetch_add(1, Ordering::Relaxed);
+            metrics.fits_started.fetch_add(1, Ordering::Relaxed);
+            run(&job, registry, metrics);
+            metrics.fits_running.fetch_sub(1, Ordering::Relaxed);
         }
-        metrics.fits_running.fetch_add(1, Ordering::Relaxed);
-        metrics.fits_started.fetch_add(1, Ordering::Relaxed);
-        run(&job, registry, metrics);
-        metrics.fits_running.fetch_sub(1, Ordering::Relaxed);
+        outstanding.fetch_sub(1, Ordering::AcqRel);
     }
 }
 

@@ -3,9 +3,9 @@
 //!
 //! - [`registry`]: training sets and models in memory, backed by the models directory.
 //! - [`fits`]: the bounded fit queue and worker threads (off the async runtime).
-//! - [`session`]: one classified stream on a model (predict requests, streaming sessions).
-//! - [`stream`]: WebSocket sessions: protocol, session loop, upgrade handler.
-//! - [`routes`]: the route table and handlers, one file per resource.
+//! - [`routes`]: the route table and handlers, one file per resource (the WebSocket upgrades
+//!   for streaming sessions and watchers in `routes::stream`; the sessions themselves are
+//!   [`crate::session`]).
 //! - [`auth`]: optional bearer tokens.
 //! - [`drain`]: unread request bodies are read before the answer goes out.
 //! - [`problem`]: RFC 9457 error bodies.
@@ -16,6 +16,7 @@
 //! [`Config::compute_slots`] at a time; fits run on their own threads.
 
 pub mod auth;
+pub mod config;
 pub mod drain;
 pub mod fits;
 pub mod metrics;
@@ -27,95 +28,16 @@ pub mod view;
 use std::future::Future;
 use std::io;
 use std::net::SocketAddr;
-use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
 use tokio::net::TcpListener;
 use tokio::sync::Semaphore;
 
-use crate::dataset::Limits;
+pub use config::Config;
 use fits::FitPool;
 use metrics::Metrics;
 use registry::Registry;
-
-/// Everything `handover serve` can be told. Each field is a flag and an environment variable
-/// (see `handover serve --help`).
-#[derive(Debug, Clone)]
-pub struct Config {
-    /// Address to listen on (`HANDOVER_ADDR`).
-    pub addr: SocketAddr,
-    /// The registry's directory (`HANDOVER_MODELS_DIR`).
-    pub models_dir: PathBuf,
-    /// Fits running at once (`HANDOVER_FIT_WORKERS`).
-    pub fit_workers: usize,
-    /// Fits waiting for a worker before new ones get 429 (`HANDOVER_FIT_QUEUE`).
-    pub fit_queue: usize,
-    /// Largest request body in bytes (`HANDOVER_MAX_BODY_BYTES`).
-    pub max_body_bytes: usize,
-    /// Longest a REST request may take (`HANDOVER_REQUEST_TIMEOUT_S`).
-    pub request_timeout: Duration,
-    /// Evaluations and predictions computed at once (`HANDOVER_COMPUTE_SLOTS`).
-    pub compute_slots: usize,
-    /// Origins allowed by CORS; empty: no CORS headers (`HANDOVER_CORS_ORIGINS`).
-    pub cors_origins: Vec<String>,
-    /// Streaming sessions and watchers open at once; more get 503 (`HANDOVER_MAX_SESSIONS`).
-    pub max_sessions: usize,
-    /// A session without a message for this long is closed (`HANDOVER_SESSION_IDLE_TIMEOUT_S`).
-    pub session_idle_timeout: Duration,
-    /// Samples between prediction refreshes of a session (`HANDOVER_PREDICTION_REFRESH_STEPS`).
-    pub prediction_refresh_steps: usize,
-    /// Samples or other messages per second one session may send, 0 for no limit
-    /// (`HANDOVER_MAX_MESSAGES_PER_S`).
-    pub max_messages_per_s: u32,
-    /// Session rollouts computed at once over all sessions; refreshes beyond it are skipped
-    /// until a slot frees (`HANDOVER_ROLLOUT_SLOTS`).
-    pub rollout_slots: usize,
-    /// Bearer tokens; empty: no authentication (`HANDOVER_API_TOKEN`, `HANDOVER_API_TOKEN_FILE`).
-    pub api_tokens: Vec<String>,
-    /// With tokens: require one for reads and streams too (`HANDOVER_AUTH_READS`).
-    pub auth_reads: bool,
-    /// Size limits of uploaded training sets.
-    pub limits: Limits,
-}
-
-impl Config {
-    pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
-    pub const DEFAULT_MODELS_DIR: &str = "models";
-    pub const DEFAULT_FIT_WORKERS: usize = 1;
-    pub const DEFAULT_FIT_QUEUE: usize = 8;
-    pub const DEFAULT_MAX_BODY_BYTES: usize = 64 * 1024 * 1024;
-    pub const DEFAULT_REQUEST_TIMEOUT_S: f64 = 120.0;
-    pub const DEFAULT_COMPUTE_SLOTS: usize = 2;
-    pub const DEFAULT_MAX_SESSIONS: usize = 1024;
-    pub const DEFAULT_SESSION_IDLE_TIMEOUT_S: f64 = 30.0;
-    pub const DEFAULT_PREDICTION_REFRESH_STEPS: usize = 24;
-    pub const DEFAULT_MAX_MESSAGES_PER_S: u32 = 1000;
-    pub const DEFAULT_ROLLOUT_SLOTS: usize = 1;
-}
-
-impl Default for Config {
-    fn default() -> Self {
-        Self {
-            addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
-            models_dir: PathBuf::from(Self::DEFAULT_MODELS_DIR),
-            fit_workers: Self::DEFAULT_FIT_WORKERS,
-            fit_queue: Self::DEFAULT_FIT_QUEUE,
-            max_body_bytes: Self::DEFAULT_MAX_BODY_BYTES,
-            request_timeout: Duration::from_secs_f64(Self::DEFAULT_REQUEST_TIMEOUT_S),
-            compute_slots: Self::DEFAULT_COMPUTE_SLOTS,
-            cors_origins: Vec::new(),
-            max_sessions: Self::DEFAULT_MAX_SESSIONS,
-            session_idle_timeout: Duration::from_secs_f64(Self::DEFAULT_SESSION_IDLE_TIMEOUT_S),
-            prediction_refresh_steps: Self::DEFAULT_PREDICTION_REFRESH_STEPS,
-            max_messages_per_s: Self::DEFAULT_MAX_MESSAGES_PER_S,
-            rollout_slots: Self::DEFAULT_ROLLOUT_SLOTS,
-            api_tokens: Vec::new(),
-            auth_reads: false,
-            limits: Limits::default(),
-        }
-    }
-}
 
 /// What every handler shares.
 #[derive(Debug)]
@@ -136,6 +58,30 @@ pub struct AppState {
     pub shutdown: tokio::sync::watch::Sender<bool>,
 }
 
+/// Longest shutdown waits for open sessions and watchers to send their 1001 close.
+pub const SESSION_CLOSE_WAIT: Duration = Duration::from_secs(5);
+
+impl AppState {
+    /// Waits until every session and watcher has ended (each holds a session permit until its
+    /// close frame is sent), at most `limit`.
+    async fn wait_for_sessions(&self, limit: Duration) {
+        let all = u32::try_from(self.config.max_sessions).unwrap_or(u32::MAX);
+        let open = self.config.max_sessions - self.sessions.available_permits();
+        if open == 0 {
+            return;
+        }
+        tracing::info!(open, "waiting for sessions and watchers to close");
+        match tokio::time::timeout(limit, self.sessions.acquire_many(all)).await {
+            Ok(_) => tracing::info!("sessions and watchers closed"),
+            Err(_) => tracing::warn!(
+                open = self.config.max_sessions - self.sessions.available_permits(),
+                "sessions or watchers still open after {} s; dropping them",
+                limit.as_secs_f64()
+            ),
+        }
+    }
+}
+
 /// A server bound to its address, registry loaded, not yet serving.
 #[derive(Debug)]
 pub struct Server {
@@ -147,7 +93,7 @@ impl Server {
     /// Loads the registry and binds the address (port 0 picks a free port).
     pub async fn bind(config: Config) -> io::Result<Self> {
         let dir = config.models_dir.clone();
-        let limits = config.limits;
+        let limits = config.limits.limits();
         let registry = tokio::task::spawn_blocking(move || Registry::open(dir, &limits))
             .await
             .map_err(io::Error::other)??;
@@ -193,7 +139,8 @@ impl Server {
         &self.state
     }
 
-    /// Serves until `shutdown` completes, then lets in-flight requests finish and marks
+    /// Serves until `shutdown` completes, then lets in-flight requests finish, waits (at most
+    /// [`SESSION_CLOSE_WAIT`]) for open sessions and watchers to close with 1001, and marks
     /// queued and running fits `interrupted`.
     pub async fn run(self, shutdown: impl Future<Output = ()> + Send + 'static) -> io::Result<()> {
         let app = routes::router(self.state.clone());
@@ -215,6 +162,7 @@ impl Server {
         )
         .with_graceful_shutdown(shutdown)
         .await?;
+        self.state.wait_for_sessions(SESSION_CLOSE_WAIT).await;
         let registry = self.state.registry.clone();
         let marked = tokio::task::spawn_blocking(move || registry.close())
             .await

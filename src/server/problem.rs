@@ -4,13 +4,20 @@
 //!
 //! Handlers return [`Problem`]; [`problem_fallback`] turns any other error response (unknown
 //! route, wrong method, timeout) into one too, so a client only ever parses one error shape.
+//! Kinds are the [`Kind`] enum. Internal details never reach a client: [`log_server_errors`]
+//! logs every 5xx with its cause and answers a 500 with a generic message and the request id.
 
 use axum::body::Body;
+use axum::extract::Request;
 use axum::http::{HeaderValue, StatusCode, header};
+use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 
 use crate::dataset::{LoadError, ValidationErrors, json_pointer};
+
+/// What a client is told of an internal error.
+pub const INTERNAL_DETAIL: &str = "internal error";
 
 /// Media type of every error body.
 pub const PROBLEM_JSON: &str = "application/problem+json";
@@ -26,6 +33,87 @@ pub struct FieldError {
     pub line: Option<u64>,
 }
 
+/// Every kind of problem the service answers with: `type` is `urn:handover:problem:{name}`.
+/// openapi.yaml lists the same kinds (a test checks both ways).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    Validation,
+    MalformedJson,
+    MalformedCsv,
+    InvalidModel,
+    Query,
+    Path,
+    Body,
+    UnsupportedMediaType,
+    NotFound,
+    Unauthorized,
+    WebsocketRequired,
+    TooManySessions,
+    NoRoute,
+    MethodNotAllowed,
+    ModelNotReady,
+    TooLarge,
+    Timeout,
+    FitQueueFull,
+    Internal,
+    Http,
+}
+
+impl Kind {
+    pub const ALL: [Kind; 20] = [
+        Kind::Validation,
+        Kind::MalformedJson,
+        Kind::MalformedCsv,
+        Kind::InvalidModel,
+        Kind::Query,
+        Kind::Path,
+        Kind::Body,
+        Kind::UnsupportedMediaType,
+        Kind::NotFound,
+        Kind::Unauthorized,
+        Kind::WebsocketRequired,
+        Kind::TooManySessions,
+        Kind::NoRoute,
+        Kind::MethodNotAllowed,
+        Kind::ModelNotReady,
+        Kind::TooLarge,
+        Kind::Timeout,
+        Kind::FitQueueFull,
+        Kind::Internal,
+        Kind::Http,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Validation => "validation",
+            Kind::MalformedJson => "malformed-json",
+            Kind::MalformedCsv => "malformed-csv",
+            Kind::InvalidModel => "invalid-model",
+            Kind::Query => "query",
+            Kind::Path => "path",
+            Kind::Body => "body",
+            Kind::UnsupportedMediaType => "unsupported-media-type",
+            Kind::NotFound => "not-found",
+            Kind::Unauthorized => "unauthorized",
+            Kind::WebsocketRequired => "websocket-required",
+            Kind::TooManySessions => "too-many-sessions",
+            Kind::NoRoute => "no-route",
+            Kind::MethodNotAllowed => "method-not-allowed",
+            Kind::ModelNotReady => "model-not-ready",
+            Kind::TooLarge => "too-large",
+            Kind::Timeout => "timeout",
+            Kind::FitQueueFull => "fit-queue-full",
+            Kind::Internal => "internal",
+            Kind::Http => "http",
+        }
+    }
+}
+
+/// The cause of a server error, attached to its response for [`log_server_errors`], which
+/// logs it (for a 500 the client only sees a generic message and the request id).
+#[derive(Debug, Clone)]
+pub struct ServerErrorCause(pub String);
+
 /// An RFC 9457 problem document.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Problem {
@@ -40,6 +128,9 @@ pub struct Problem {
     /// Issues found beyond those listed in `errors`.
     #[serde(skip_serializing_if = "is_zero")]
     pub omitted: usize,
+    /// What went wrong inside, for the log only (internal errors).
+    #[serde(skip)]
+    pub cause: Option<String>,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -47,15 +138,22 @@ fn is_zero(n: &usize) -> bool {
 }
 
 impl Problem {
-    pub fn new(status: StatusCode, kind: &str, detail: impl Into<String>) -> Self {
+    pub fn new(status: StatusCode, kind: Kind, detail: impl Into<String>) -> Self {
         Self {
-            type_uri: format!("urn:handover:problem:{kind}"),
+            type_uri: format!("urn:handover:problem:{}", kind.name()),
             title: status.canonical_reason().unwrap_or("Error").to_string(),
             status: status.as_u16(),
             detail: detail.into(),
             errors: Vec::new(),
             omitted: 0,
+            cause: None,
         }
+    }
+
+    /// What the log says of a server error (see [`log_server_errors`]).
+    pub fn with_cause(mut self, cause: impl Into<String>) -> Self {
+        self.cause = Some(cause.into());
+        self
     }
 
     pub fn with_errors(mut self, errors: Vec<FieldError>) -> Self {
@@ -66,7 +164,7 @@ impl Problem {
     pub fn not_found(what: &str, id: &str) -> Self {
         Self::new(
             StatusCode::NOT_FOUND,
-            "not-found",
+            Kind::NotFound,
             format!("no {what} with id {id:?}"),
         )
     }
@@ -77,7 +175,7 @@ impl Problem {
         let inner = e.inner();
         Self::new(
             StatusCode::BAD_REQUEST,
-            "malformed-json",
+            Kind::MalformedJson,
             format!("request body is not valid JSON of the expected shape: {inner}"),
         )
         .with_errors(vec![FieldError {
@@ -91,7 +189,7 @@ impl Problem {
     pub fn invalid_field(pointer: String, detail: String) -> Self {
         Self::new(
             StatusCode::UNPROCESSABLE_ENTITY,
-            "validation",
+            Kind::Validation,
             format!("{pointer}: {detail}"),
         )
         .with_errors(vec![FieldError {
@@ -101,14 +199,21 @@ impl Problem {
         }])
     }
 
-    pub fn internal(detail: impl Into<String>) -> Self {
-        Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", detail)
+    /// An internal error: the client gets [`INTERNAL_DETAIL`] (and the request id, added by
+    /// [`log_server_errors`]), the log gets `cause`.
+    pub fn internal(cause: impl Into<String>) -> Self {
+        Self::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            Kind::Internal,
+            INTERNAL_DETAIL,
+        )
+        .with_cause(cause)
     }
 }
 
 impl From<axum::extract::rejection::QueryRejection> for Problem {
     fn from(e: axum::extract::rejection::QueryRejection) -> Self {
-        Problem::new(StatusCode::BAD_REQUEST, "query", e.body_text())
+        Problem::new(StatusCode::BAD_REQUEST, Kind::Query, e.body_text())
     }
 }
 
@@ -128,7 +233,7 @@ impl From<ValidationErrors> for Problem {
         let total = e.total();
         let mut p = Problem::new(
             StatusCode::UNPROCESSABLE_ENTITY,
-            "validation",
+            Kind::Validation,
             format!(
                 "the training set has {total} problem{}",
                 if total == 1 { "" } else { "s" }
@@ -159,7 +264,7 @@ impl From<LoadError> for Problem {
                 message,
             } => Problem::new(
                 StatusCode::BAD_REQUEST,
-                "malformed-json",
+                Kind::MalformedJson,
                 format!("invalid JSON at line {line}, column {column}: {message}"),
             )
             .with_errors(vec![FieldError {
@@ -178,7 +283,7 @@ impl From<LoadError> for Problem {
                 };
                 Problem::new(
                     StatusCode::BAD_REQUEST,
-                    "malformed-csv",
+                    Kind::MalformedCsv,
                     format!("invalid CSV: {detail}"),
                 )
                 .with_errors(vec![FieldError {
@@ -200,6 +305,9 @@ impl IntoResponse for Problem {
         response
             .headers_mut()
             .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
+        if let Some(cause) = self.cause {
+            response.extensions_mut().insert(ServerErrorCause(cause));
+        }
         response
     }
 }
@@ -219,26 +327,70 @@ pub async fn problem_fallback(response: Response) -> Response {
         return response;
     }
     let (kind, detail) = match status {
-        StatusCode::NOT_FOUND => ("no-route", "no such route (see /openapi.yaml)".to_string()),
+        StatusCode::NOT_FOUND => (
+            Kind::NoRoute,
+            "no such route (see /openapi.yaml)".to_string(),
+        ),
         StatusCode::METHOD_NOT_ALLOWED => (
-            "method-not-allowed",
+            Kind::MethodNotAllowed,
             "this route does not accept that method (see /openapi.yaml)".to_string(),
         ),
         StatusCode::REQUEST_TIMEOUT => (
-            "timeout",
+            Kind::Timeout,
             "the request took longer than the server's request timeout".to_string(),
         ),
         StatusCode::PAYLOAD_TOO_LARGE => (
-            "too-large",
+            Kind::TooLarge,
             "request body exceeds the server's body limit".to_string(),
         ),
         _ => (
-            "http",
+            Kind::Http,
             status.canonical_reason().unwrap_or("error").to_string(),
         ),
     };
     let (mut parts, _) = response.into_parts();
     let problem = Problem::new(status, kind, detail);
+    parts
+        .headers
+        .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
+    parts.headers.remove(header::CONTENT_LENGTH);
+    Response::from_parts(
+        parts,
+        Body::from(serde_json::to_vec(&problem).unwrap_or_default()),
+    )
+}
+
+/// Logs every 5xx response once, with its cause where the handler gave one; an internal
+/// error's body becomes [`INTERNAL_DETAIL`] and the request id to quote (the cause stays in
+/// the log).
+pub async fn log_server_errors(request: Request, next: Next) -> Response {
+    let id = request
+        .headers()
+        .get("x-request-id")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("-")
+        .to_owned();
+    let method = request.method().clone();
+    let path = request.uri().path().to_owned();
+    let response = next.run(request).await;
+    let status = response.status();
+    if !status.is_server_error() {
+        return response;
+    }
+    let cause = response.extensions().get::<ServerErrorCause>().cloned();
+    let cause = cause.map_or_else(|| "(none given)".to_string(), |c| c.0);
+    if status != StatusCode::INTERNAL_SERVER_ERROR {
+        // 503 and the like: the server is busy, not broken.
+        tracing::warn!(request_id = %id, %method, %path, status = status.as_u16(), %cause, "refused");
+        return response;
+    }
+    tracing::error!(request_id = %id, %method, %path, status = status.as_u16(), %cause, "internal error");
+    let problem = Problem::new(
+        status,
+        Kind::Internal,
+        format!("{INTERNAL_DETAIL}; request id {id}"),
+    );
+    let (mut parts, _) = response.into_parts();
     parts
         .headers
         .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));

@@ -12,7 +12,7 @@
 //! close frame can reach it, so the connection is just dropped).
 
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use futures_util::{Sink, SinkExt, Stream, StreamExt};
@@ -25,11 +25,10 @@ use super::protocol::{
     Ack, ClientMessage, ErrorFrame, FrameError, Hello, MAX_BATCH, MAX_MESSAGE_BYTES, Probabilities,
     close, parse,
 };
+use super::{PredictionDoc, Session};
 use crate::classify::DecisionParams;
 use crate::dataset::SampleDoc;
-use crate::server::metrics::Metrics;
-use crate::server::registry::ReadyModel;
-use super::Session;
+use crate::model::ReadyModel;
 
 /// A frame from the client.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -75,7 +74,8 @@ struct Loop<'a, O> {
     session: Session,
     labels: Vec<String>,
     options: &'a SessionOptions,
-    metrics: &'a Metrics,
+    /// Counts every accepted sample (all sessions share it).
+    samples_total: &'a AtomicU64,
     /// Rollout in flight: the reset generation it belongs to and its JSON.
     pending: Option<(u64, JoinHandle<Option<String>>)>,
     generation: u64,
@@ -141,9 +141,25 @@ where
     }
 
     async fn send<T: serde::Serialize>(&mut self, value: &T) -> Result<(), Closed> {
-        match serde_json::to_string(value) {
-            Ok(text) => self.send_text(text).await,
-            Err(_) => Err(Closed),
+        let text = serde_json::to_string(value);
+        let text = self.encoded(text).await?;
+        self.send_text(text).await
+    }
+
+    /// A frame's JSON; one that could not be encoded (a bug, not the client's doing) is logged
+    /// and closes the session with 1011.
+    async fn encoded(&mut self, text: serde_json::Result<String>) -> Result<String, Closed> {
+        match text {
+            Ok(text) => Ok(text),
+            Err(e) => {
+                tracing::error!(
+                    model = %self.options.model_id,
+                    error = %e,
+                    "cannot encode a frame; closing the session"
+                );
+                self.close(close::INTERNAL, "internal error").await;
+                Err(Closed)
+            }
         }
     }
 
@@ -194,7 +210,7 @@ where
             }
             return Ok(());
         }
-        self.metrics.samples_total.fetch_add(1, Ordering::Relaxed);
+        self.samples_total.fetch_add(1, Ordering::Relaxed);
         if let Some(live) = &self.options.live {
             live.samples.fetch_add(1, Ordering::Relaxed);
         }
@@ -217,10 +233,11 @@ where
                 active,
             })
         };
-        self.send_text(text.map_err(|_| Closed)?).await?;
+        let text = self.encoded(text).await?;
+        self.send_text(text).await?;
         let events: Vec<_> = self.session.events().collect();
         for event in &events {
-            let text = serde_json::to_string(event).map_err(|_| Closed)?;
+            let text = self.encoded(serde_json::to_string(event)).await?;
             self.send_frame(text, Some(Kept::Event)).await?;
         }
         self.maybe_predict();
@@ -248,10 +265,11 @@ where
         self.last_rollout = Some(step);
         let handle = tokio::task::spawn_blocking(move || {
             let _permit = permit;
-            let mut doc = serde_json::to_value(job.run()).ok()?;
-            doc.as_object_mut()?
-                .insert("type".into(), serde_json::Value::from("prediction"));
-            serde_json::to_string(&doc).ok()
+            let frame = prediction_frame(&job.run());
+            if let Err(e) = &frame {
+                tracing::error!(error = %e, "cannot encode a prediction; none is sent");
+            }
+            frame.ok()
         });
         self.pending = Some((self.generation, handle));
     }
@@ -340,14 +358,23 @@ where
     }
 }
 
+/// `{"type": "prediction", ...}`.
+fn prediction_frame(doc: &PredictionDoc) -> serde_json::Result<String> {
+    let mut value = serde_json::to_value(doc)?;
+    if let Some(object) = value.as_object_mut() {
+        object.insert("type".into(), serde_json::Value::from("prediction"));
+    }
+    serde_json::to_string(&value)
+}
+
 /// Runs one session until the client closes, a protocol violation, the idle timeout, or
-/// server shutdown (`shutdown` turning true).
+/// server shutdown (`shutdown` turning true); `samples_total` counts accepted samples.
 pub async fn run<I, O>(
     mut incoming: I,
     mut outgoing: O,
     model: Arc<ReadyModel>,
     options: SessionOptions,
-    metrics: &Metrics,
+    samples_total: &AtomicU64,
     mut shutdown: watch::Receiver<bool>,
 ) where
     I: Stream<Item = Inbound> + Unpin,
@@ -361,7 +388,7 @@ pub async fn run<I, O>(
         session,
         labels,
         options: &options,
-        metrics,
+        samples_total,
         pending: None,
         generation: 0,
         last_rollout: None,
@@ -503,13 +530,21 @@ mod tests {
             Ok::<_, Infallible>(sent)
         });
         let incoming = stream::iter(frames);
-        let metrics = Metrics::default();
+        let samples_total = AtomicU64::new(0);
         let incoming: std::pin::Pin<Box<dyn Stream<Item = Inbound> + Send>> = if hold {
             Box::pin(incoming.chain(stream::pending()))
         } else {
             Box::pin(incoming)
         };
-        run(incoming, Box::pin(sink), model, options, &metrics, shutdown).await;
+        run(
+            incoming,
+            Box::pin(sink),
+            model,
+            options,
+            &samples_total,
+            shutdown,
+        )
+        .await;
         let guard = sent.lock().expect("lock");
         guard.clone()
     }
@@ -606,7 +641,7 @@ mod tests {
             .iter()
             .map(|s| Inbound::Text(serde_json::to_string(s).expect("encode")));
         let incoming = Box::pin(stream::iter(frames).chain(stream::pending()));
-        let metrics = Metrics::default();
+        let samples_total = AtomicU64::new(0);
         let options = options(&model);
         let started = Instant::now();
         let session = run(
@@ -614,7 +649,7 @@ mod tests {
             Box::pin(sink),
             model,
             options.clone(),
-            &metrics,
+            &samples_total,
             rx,
         );
         tokio::time::timeout(4 * options.idle_timeout, session)

@@ -18,19 +18,15 @@ use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
-use axum::extract::Path;
-use axum::extract::ws::{CloseFrame, Message, WebSocket};
-use axum::http::StatusCode;
-use axum::response::Response;
-use futures_util::{SinkExt, StreamExt};
-use serde::Serialize;
-use tokio::sync::broadcast;
+use std::time::Duration;
 
+use futures_util::{Sink, SinkExt, Stream, StreamExt};
+use serde::Serialize;
+use tokio::sync::{broadcast, watch};
+
+use super::engine::{Inbound, Outbound};
 use super::protocol::close;
 use crate::classify::DecisionParams;
-use crate::server::AppState;
-use crate::server::problem::Problem;
-use crate::server::routes::{AppStateRef, json};
 
 /// Frames a watcher may fall behind before it skips to the newest.
 pub const WATCH_BUFFER: usize = 1024;
@@ -107,7 +103,7 @@ impl LiveSession {
     }
 
     /// A receiver of every frame from now on, and the kept frames from before.
-    fn subscribe(&self) -> (broadcast::Receiver<Arc<str>>, Vec<Arc<str>>) {
+    pub fn subscribe(&self) -> (broadcast::Receiver<Arc<str>>, Vec<Arc<str>>) {
         let kept = self.lock_kept();
         let receiver = self.tap.subscribe();
         let mut before = kept.events.clone();
@@ -147,10 +143,12 @@ impl LiveSessions {
         self.open.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
-    /// Lists a new session; it stays listed while the registration lives.
+    /// Lists a new session, opened at `opened_at` (RFC 3339); it stays listed while the
+    /// registration lives.
     pub fn register(
         self: &Arc<Self>,
         model: &str,
+        opened_at: String,
         conditions: Vec<String>,
         decision: DecisionParams,
     ) -> Registration {
@@ -158,7 +156,7 @@ impl LiveSessions {
         let session = Arc::new(LiveSession {
             id: format!("s{number}"),
             model: model.to_string(),
-            opened_at: crate::server::registry::files::now(),
+            opened_at,
             conditions,
             decision,
             samples: AtomicUsize::new(0),
@@ -183,46 +181,6 @@ impl LiveSessions {
     }
 }
 
-/// A session in `GET /v1/sessions`.
-#[derive(Debug, Serialize)]
-struct SessionResource<'a> {
-    id: &'a str,
-    model: &'a str,
-    opened_at: &'a str,
-    samples: usize,
-    watchers: usize,
-    links: Links,
-}
-
-#[derive(Debug, Serialize)]
-struct Links {
-    watch: String,
-    model: String,
-}
-
-impl<'a> From<&'a LiveSession> for SessionResource<'a> {
-    fn from(s: &'a LiveSession) -> Self {
-        Self {
-            id: &s.id,
-            model: &s.model,
-            opened_at: &s.opened_at,
-            samples: s.samples.load(Ordering::Relaxed),
-            watchers: s.watchers(),
-            links: Links {
-                watch: format!("/v1/sessions/{}/watch", s.id),
-                model: format!("/v1/models/{}", s.model),
-            },
-        }
-    }
-}
-
-/// `GET /v1/sessions`.
-pub async fn list(state: AppStateRef) -> Response {
-    let open = state.live.list();
-    let items: Vec<SessionResource<'_>> = open.iter().map(|s| s.as_ref().into()).collect();
-    json(StatusCode::OK, &serde_json::json!({ "items": items }))
-}
-
 /// `{"type": "watching", ...}`, the first frame a watcher gets.
 #[derive(Debug, Serialize)]
 struct Watching<'a> {
@@ -235,46 +193,24 @@ struct Watching<'a> {
     samples: usize,
 }
 
-/// `GET /v1/sessions/{id}/watch`: 404 for a session that is not open, 503 at the session limit.
-pub async fn watch(
-    state: AppStateRef,
-    Path(id): Path<String>,
-    upgrade: crate::server::routes::stream::UpgradeRequest,
-) -> Result<Response, Problem> {
-    let live = state
-        .live
-        .get(&id)
-        .ok_or_else(|| Problem::not_found("open session", &id))?;
-    let upgrade = crate::server::routes::stream::require_upgrade(upgrade)?;
-    let permit = match crate::server::routes::stream::session_permit(&state) {
-        Ok(permit) => permit,
-        Err(refused) => return Ok(refused),
-    };
-    let state: Arc<AppState> = state.0.clone();
-    Ok(upgrade
-        .max_message_size(super::protocol::MAX_MESSAGE_BYTES)
-        .on_upgrade(move |socket| async move {
-            let _permit = permit;
-            serve_watcher(socket, live, state).await;
-        }))
-}
-
-async fn serve_watcher(socket: WebSocket, live: Arc<LiveSession>, state: Arc<AppState>) {
-    let metrics = state.metrics.clone();
-    metrics.watchers_active.fetch_add(1, Ordering::Relaxed);
-    watch_frames(socket, live, &state).await;
-    metrics.watchers_active.fetch_sub(1, Ordering::Relaxed);
-}
-
-async fn watch_frames(socket: WebSocket, live: Arc<LiveSession>, state: &AppState) {
+/// Runs one watcher of `live` until the session ends (1000), the server shuts down (1001,
+/// `shutdown` turning true) or the watcher hangs up. A send that waits longer than
+/// `send_timeout` drops the watcher, as a session's client is dropped.
+pub async fn run_watcher<I, O>(
+    mut incoming: I,
+    mut outgoing: O,
+    live: Arc<LiveSession>,
+    send_timeout: Duration,
+    mut shutdown: watch::Receiver<bool>,
+) where
+    I: Stream<Item = Inbound> + Unpin,
+    O: Sink<Outbound> + Unpin,
+{
     // Subscribe before the first frame so that nothing sent in between is missed.
     let (mut frames, before) = live.subscribe();
-    let (mut sink, mut incoming) = socket.split();
-    // A watcher that takes no frame for the idle timeout is dropped, as a session's client is.
-    let limit = state.config.session_idle_timeout;
-    let mut send = async move |message: Message| {
+    let mut send = async move |frame: Outbound| {
         matches!(
-            tokio::time::timeout(limit, sink.send(message)).await,
+            tokio::time::timeout(send_timeout, outgoing.send(frame)).await,
             Ok(Ok(()))
         )
     };
@@ -286,19 +222,27 @@ async fn watch_frames(socket: WebSocket, live: Arc<LiveSession>, state: &AppStat
         decision: &live.decision,
         samples: live.samples.load(Ordering::Relaxed),
     };
-    let Ok(text) = serde_json::to_string(&hello) else {
-        return;
+    let text = match serde_json::to_string(&hello) {
+        Ok(text) => text,
+        Err(e) => {
+            tracing::error!(session = %live.id, error = %e, "cannot encode the watching frame");
+            let _ = send(Outbound::Close {
+                code: close::INTERNAL,
+                reason: "internal error".into(),
+            })
+            .await;
+            return;
+        }
     };
-    if !send(Message::Text(text.into())).await {
+    if !send(Outbound::Text(text)).await {
         return;
     }
     for frame in before {
-        if !send(Message::Text(frame.as_ref().into())).await {
+        if !send(Outbound::Text(frame.as_ref().to_owned())).await {
             return;
         }
     }
     drop(live);
-    let mut shutdown = state.shutdown.subscribe();
     let (code, reason) = loop {
         tokio::select! {
             changed = shutdown.changed() => {
@@ -314,20 +258,20 @@ async fn watch_frames(socket: WebSocket, live: Arc<LiveSession>, state: &AppStat
                     }
                     Err(broadcast::error::RecvError::Closed) => break (close::NORMAL, "the session ended"),
                 };
-                if !send(Message::Text(text.into())).await {
+                if !send(Outbound::Text(text)).await {
                     return;
                 }
             }
             message = incoming.next() => match message {
-                None | Some(Err(_) | Ok(Message::Close(_))) => return,
-                Some(Ok(_)) => {}
+                None | Some(Inbound::Close) => return,
+                Some(Inbound::Text(_) | Inbound::Binary) => {}
             },
         }
     };
-    let _ = send(Message::Close(Some(CloseFrame {
+    let _ = send(Outbound::Close {
         code,
         reason: reason.into(),
-    })))
+    })
     .await;
 }
 
@@ -339,7 +283,7 @@ mod tests {
     fn sessions_are_listed_oldest_first_and_found_by_id() {
         let sessions = Arc::new(LiveSessions::default());
         let registrations: Vec<Registration> = (0..12)
-            .map(|_| sessions.register("m", vec![], DecisionParams::default()))
+            .map(|_| sessions.register("m", String::new(), vec![], DecisionParams::default()))
             .collect();
         let ids: Vec<String> = sessions.list().iter().map(|s| s.id.clone()).collect();
         let expected: Vec<String> = (1..=12).map(|n| format!("s{n}")).collect();

@@ -22,10 +22,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::classify::{Decision, DecisionParams, Event, Stream};
 use crate::dataset::{SampleDoc, SampleIssue, check_sample};
-use crate::final_pose::{DEFAULT_LAG_S, Observed, Observer};
+use crate::final_pose::{Observed, Observer};
 use crate::geometry::Pose;
-use crate::predict::{PredictedPose, RolloutScratch, StdStride, rollout_into};
-use crate::server::registry::ReadyModel;
+use crate::model::ReadyModel;
+use crate::predict::{PredictedPose, RolloutScratch, StdStride, predict_into};
 
 /// Variances along a served rollout are computed every this many steps (each costs
 /// `O(n^2)` per output; the means in between cost `O(n)`).
@@ -99,14 +99,8 @@ impl Session {
     /// A stream with decision parameters `params` (already validated).
     pub fn new(model: Arc<ReadyModel>, params: DecisionParams) -> Self {
         let stream = model.classifier.stream(params);
-        let lag = model
-            .model
-            .conditions
-            .iter()
-            .find_map(|c| c.final_pose.as_ref().map(|e| e.lag_s))
-            .unwrap_or(DEFAULT_LAG_S);
         Self {
-            observer: Observer::new(lag),
+            observer: Observer::new(model.model.final_pose_lag()),
             model,
             params,
             stream,
@@ -247,32 +241,24 @@ impl PredictionJob {
         let gp = &condition.gp;
         let mut scratch = RolloutScratch::new(gp);
         let mut poses = Vec::with_capacity(self.horizon);
-        rollout_into(
-            gp,
+        let outlook = predict_into(
+            condition,
             &self.pose,
             self.from_t,
             self.horizon,
+            self.observed.as_ref(),
             StdStride(PREDICTION_STD_STRIDE),
             &mut scratch,
             &mut poses,
         );
-        let rollout_final_pose = poses.last().map_or(
-            TimedPose {
-                t: self.from_t,
-                position: self.pose.position_array(),
-                orientation: self.pose.orientation_array(),
-            },
-            |p| TimedPose {
-                t: p.t,
-                position: p.position,
-                orientation: p.orientation,
-            },
-        );
-        let t_end = rollout_final_pose.t;
-        let regression = self
-            .observed
-            .as_ref()
-            .and_then(|o| condition.predict_final(o));
+        let end = outlook.rollout_end;
+        let t_end = end.t;
+        let rollout_final_pose = TimedPose {
+            t: end.t,
+            position: end.position,
+            orientation: end.orientation,
+        };
+        let regression = outlook.regression;
         let (final_pose, final_pose_source) = match &regression {
             Some(f) => (
                 TimedPose {
@@ -299,5 +285,86 @@ impl PredictionJob {
             final_rotation_rmse_deg: regression.map(|f| f.rotation_rmse_deg),
             rollout_final_pose,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::TrainingSet;
+    use crate::dataset::synth::{SynthOptions, generate};
+    use crate::evaluate::report::Recorded;
+    use crate::gp::FitOptions;
+    use crate::model::{Model, ModelOptions};
+    use crate::predict::RolloutScratch;
+
+    /// A session fed a recorded trajectory serves, at nomination and at every later step, the
+    /// prediction the evaluation measures for the same samples.
+    #[test]
+    fn the_session_serves_the_prediction_the_evaluation_measures() {
+        let doc = generate(&SynthOptions {
+            seed: 11,
+            conditions: 3,
+            trajectories: 3,
+            rate_hz: 60.0,
+        });
+        let set = TrainingSet::from_doc(doc).expect("valid");
+        let options = ModelOptions {
+            fit: FitOptions {
+                max_points: Some(60),
+                hyper_points: Some(30),
+                starts: 1,
+                max_iter: 10,
+                ..FitOptions::default()
+            },
+            calibrate: false,
+            ..ModelOptions::default()
+        };
+        let model = Model::fit(&set, "t", options, &|_| {}).expect("fit");
+        assert!(
+            model.conditions.iter().all(|c| c.final_pose.is_some()),
+            "the regression is what is compared"
+        );
+        let ready = Arc::new(ReadyModel::new(model));
+        let traj = &set.conditions[1].trajectories[0];
+        let packed: Vec<_> = traj.poses.iter().map(Pose::packed).collect();
+        let recorded = Recorded::new(&ready.model, &traj.poses, &packed, &traj.t);
+        let mut session = Session::new(ready.clone(), ready.model.options.decision);
+        let (mut compared, mut scratch, mut out) = (0, None, Vec::new());
+        for (k, (pose, &t)) in traj.poses.iter().zip(&traj.t).enumerate() {
+            let sample = SampleDoc {
+                t,
+                position: pose.position_array(),
+                orientation: pose.orientation_array(),
+            };
+            session.push(&sample).expect("valid sample");
+            let Some(job) = session.prediction_job() else {
+                continue;
+            };
+            let (condition, horizon, phase) = (job.condition, job.horizon, job.phase);
+            let served = job.run();
+            let condition = &ready.model.conditions[condition];
+            let scratch = scratch.get_or_insert_with(|| RolloutScratch::new(&condition.gp));
+            let measured = recorded.prediction(condition, k, horizon, phase, scratch, &mut out);
+            assert_eq!(served.final_pose_source, "regression");
+            let final_pose = measured.final_pose();
+            let rolled = measured.rollout_end;
+            let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12);
+            assert!(
+                close(&served.final_pose.position, final_pose.position.as_slice()),
+                "step {k}: {:?} vs {:?}",
+                served.final_pose.position,
+                final_pose.position
+            );
+            assert!(close(
+                &served.final_pose.orientation,
+                &final_pose.orientation_array()
+            ));
+            assert!(close(&served.rollout_final_pose.position, &rolled.position));
+            assert_eq!(served.rollout_final_pose.t, rolled.t);
+            assert_eq!(served.horizon_steps, out.len());
+            compared += 1;
+        }
+        assert!(compared > 5, "nominated after too few samples: {compared}");
     }
 }

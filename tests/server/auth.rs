@@ -18,7 +18,7 @@ async fn server(dir: &std::path::Path, reads: bool) -> TestServer {
     .expect("copy demo");
     TestServer::start_with(Config {
         models_dir: dir.to_path_buf(),
-        api_tokens: vec![TOKEN.to_string()],
+        api_tokens: vec![TOKEN.into()],
         auth_reads: reads,
         ..test_config()
     })

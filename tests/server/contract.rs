@@ -4,7 +4,8 @@
 
 use std::collections::BTreeSet;
 
-use handover::server::routes::ROUTES;
+use handover::server::problem::Kind;
+use handover::server::routes;
 
 use crate::support::spec;
 
@@ -20,10 +21,12 @@ fn every_route_is_in_the_spec_and_nothing_else() {
             }
         }
     }
-    let served: BTreeSet<(String, String)> = ROUTES
+    let table = routes::table();
+    let served: BTreeSet<(String, String)> = table
         .iter()
-        .map(|(m, p)| (m.to_string(), p.to_string()))
+        .map(|r| (r.method.to_string(), r.path.to_string()))
         .collect();
+    assert_eq!(served.len(), table.len(), "a route is listed twice");
     assert_eq!(
         served.difference(&documented).collect::<Vec<_>>(),
         Vec::<&(String, String)>::new(),
@@ -64,5 +67,32 @@ fn every_operation_documents_its_errors_as_problems() {
                 );
             }
         }
+    }
+}
+
+#[test]
+fn the_problem_kinds_are_the_specs() {
+    let documented: BTreeSet<String> = spec().doc["components"]["schemas"]["Problem"]["properties"]
+        ["type"]["enum"]
+        .as_array()
+        .expect("the Problem type is an enum")
+        .iter()
+        .map(|v| v.as_str().expect("a string").to_string())
+        .collect();
+    let served: BTreeSet<String> = Kind::ALL
+        .iter()
+        .map(|k| format!("urn:handover:problem:{}", k.name()))
+        .collect();
+    assert_eq!(served.len(), Kind::ALL.len(), "a kind is listed twice");
+    assert_eq!(served, documented);
+    let table = spec().doc["components"]["schemas"]["Problem"]["description"]
+        .as_str()
+        .expect("description");
+    for kind in Kind::ALL {
+        assert!(
+            table.contains(&format!("| `{}` |", kind.name())),
+            "{} is not in the table of kinds",
+            kind.name()
+        );
     }
 }

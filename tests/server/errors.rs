@@ -372,10 +372,10 @@ async fn upload_size_limits_are_configurable_and_named() {
     let dir = tempfile::tempdir().expect("temp dir");
     let server = TestServer::start_with(Config {
         models_dir: dir.path().to_path_buf(),
-        limits: handover::dataset::Limits {
+        limits: handover::server::config::UploadLimits {
             max_samples_per_trajectory: 100,
             max_trajectories_per_condition: 2,
-            ..handover::dataset::Limits::default()
+            ..test_config().limits
         },
         ..test_config()
     })
@@ -449,5 +449,33 @@ async fn early_answers_reach_a_client_still_uploading() {
             assert_eq!(r.status(), status, "{path} {content_type}");
         }
     }
+    server.stop().await;
+}
+
+/// An internal error (here: the training sets directory replaced by a file, so the upload
+/// cannot be stored) tells the client nothing of the cause, only that it is internal and the
+/// request id, which the response also carries in `x-request-id`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_internal_error_names_the_request_id_and_not_its_cause() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let server = TestServer::start(dir.path()).await;
+    let sets = dir.path().join("training-sets");
+    std::fs::remove_dir_all(&sets).expect("remove");
+    std::fs::write(&sets, b"not a directory").expect("write");
+    let doc = serde_json::to_value(small_set(1, 2, 2)).expect("encode");
+    let reply = server.post_json("/v1/training-sets", &doc).await;
+    let problem = reply.problem(500, "internal");
+    let id = reply
+        .headers
+        .get("x-request-id")
+        .and_then(|v| v.to_str().ok())
+        .expect("request id")
+        .to_string();
+    assert_eq!(
+        problem["detail"],
+        format!("internal error; request id {id}"),
+        "{problem}"
+    );
+    assert!(!reply.text().contains("training-sets"), "{}", reply.text());
     server.stop().await;
 }

@@ -22,7 +22,16 @@ pub struct TestServer {
     pub dir: PathBuf,
     pub client: reqwest::Client,
     shutdown: Option<oneshot::Sender<()>>,
-    handle: Option<JoinHandle<std::io::Result<()>>>,
+    handle: Option<Running>,
+}
+
+/// Where a test server runs.
+enum Running {
+    /// A task on the test's runtime.
+    Task(JoinHandle<std::io::Result<()>>),
+    /// A runtime of its own, dropped as soon as the server returns (as `handover serve`
+    /// does), so that whatever the server does not wait for is cut off.
+    Thread(std::thread::JoinHandle<std::io::Result<()>>),
 }
 
 impl TestServer {
@@ -47,7 +56,40 @@ impl TestServer {
             dir,
             client: reqwest::Client::new(),
             shutdown: Some(tx),
-            handle: Some(handle),
+            handle: Some(Running::Task(handle)),
+        }
+    }
+
+    /// A server on a runtime of its own that is dropped when [`Server::run`] returns.
+    #[allow(dead_code)]
+    pub async fn start_on_own_runtime(config: Config) -> Self {
+        let dir = config.models_dir.clone();
+        let (tx, rx) = oneshot::channel::<()>();
+        let (bound_tx, bound_rx) = oneshot::channel();
+        let thread = std::thread::spawn(move || {
+            let runtime = tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(2)
+                .enable_all()
+                .build()?;
+            let result = runtime.block_on(async move {
+                let server = Server::bind(config).await?;
+                let _ = bound_tx.send(server.local_addr()?);
+                server
+                    .run(async {
+                        let _ = rx.await;
+                    })
+                    .await
+            });
+            drop(runtime);
+            result
+        });
+        let addr = bound_rx.await.expect("server binds");
+        Self {
+            base: format!("http://{addr}"),
+            dir,
+            client: reqwest::Client::new(),
+            shutdown: Some(tx),
+            handle: Some(Running::Thread(thread)),
         }
     }
 
@@ -56,8 +98,14 @@ impl TestServer {
         if let Some(tx) = self.shutdown.take() {
             let _ = tx.send(());
         }
-        if let Some(h) = self.handle.take() {
-            h.await.expect("server task").expect("server stops cleanly");
+        match self.handle.take() {
+            Some(Running::Task(h)) => h.await.expect("server task").expect("server stops cleanly"),
+            Some(Running::Thread(h)) => tokio::task::spawn_blocking(move || h.join())
+                .await
+                .expect("join")
+                .expect("server thread")
+                .expect("server stops cleanly"),
+            None => {}
         }
     }
 

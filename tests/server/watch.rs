@@ -199,3 +199,36 @@ async fn a_watcher_learns_why_the_server_closed_the_session() {
     assert_eq!(close_code(&mut watcher).await.0, CloseCode::Normal);
     server.stop().await;
 }
+
+/// Shutdown waits for open sessions and watchers: both get 1001 before the server returns, on
+/// a runtime that is dropped right after (as `handover serve`'s is), and shutdown takes far
+/// less than the bound of 5 s.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn shutdown_closes_sessions_and_watchers_with_1001_before_returning() {
+    let dir = demo_dir();
+    let server = TestServer::start_on_own_runtime(Config {
+        models_dir: dir.path().to_path_buf(),
+        ..test_config()
+    })
+    .await;
+    let mut session = connect(&server, "").await;
+    let hello = next_json(&mut session).await;
+    let id = hello["session_id"]
+        .as_str()
+        .expect("session id")
+        .to_string();
+    let (_, samples) = trajectory(1);
+    send(&mut session, &json!({ "samples": samples[..20] })).await;
+    let mut watcher = watch(&server, &id).await;
+    assert_eq!(next_json(&mut watcher).await["type"], "watching");
+
+    let started = std::time::Instant::now();
+    server.stop().await;
+    let took = started.elapsed();
+    assert!(took < Duration::from_secs(4), "shutdown took {took:?}");
+    for socket in [&mut session, &mut watcher] {
+        let (code, reason) = close_code(socket).await;
+        assert_eq!(code, CloseCode::Away, "{reason}");
+        assert_eq!(reason, "server shutting down");
+    }
+}

@@ -9,7 +9,10 @@
 //! - `training-sets/{id}.json`: an uploaded training set in the JSON form of SPEC 4.
 //! - `.tmp-*`: a write in progress, removed at start-up.
 //!
-//! Every write is atomic ([`files::write_atomic`]). Start-up loads every valid file and lists
+//! Every write is atomic ([`files::write_atomic`]) and happens outside the locks that
+//! readers take: a model's record is guarded by a mutex held only to read or swap it, and
+//! writers of one model take turns on a second mutex that they hold across their disk work;
+//! a fitted model's file (megabytes) is written before either is taken. Start-up loads every valid file and lists
 //! the others in [`Registry::skipped`] without touching them; a fit that was queued or running
 //! when the server stopped is marked `interrupted`, unless its (atomically written) model file
 //! is complete, in which case only the record update was lost and the model is ready.
@@ -25,9 +28,8 @@ use std::sync::{Arc, Mutex, MutexGuard, RwLock, RwLockReadGuard, RwLockWriteGuar
 
 use serde::{Deserialize, Serialize};
 
-use crate::classify::Classifier;
 use crate::dataset::{Format, Limits, Summary, TrainingSet, read_training_set};
-use crate::model::{Model, ModelOptions};
+use crate::model::{Model, ModelOptions, ReadyModel};
 use files::{modified, now, remove, remove_temporaries, valid_id, write_atomic};
 
 /// Version of [`ModelRecord`] files.
@@ -109,24 +111,14 @@ impl ModelRecord {
     }
 }
 
-/// A ready model and its classifier, built once and shared by every request and session.
-#[derive(Debug)]
-pub struct ReadyModel {
-    pub model: Model,
-    pub classifier: Classifier,
-}
-
-impl ReadyModel {
-    pub fn new(model: Model) -> Self {
-        let classifier = model.classifier();
-        Self { model, classifier }
-    }
-}
-
 /// One model in the registry.
 #[derive(Debug)]
 pub struct ModelEntry {
+    /// Held only to read or swap the record, never across disk work.
     record: Mutex<ModelRecord>,
+    /// Held by whoever changes the model on disk (status, fit result, deletion, shutdown),
+    /// across the write, so that changes apply in order.
+    writing: Mutex<()>,
     ready: RwLock<Option<Arc<ReadyModel>>>,
     /// Fit progress in [0, 1], as `f64` bits.
     progress: AtomicU64,
@@ -142,6 +134,7 @@ impl ModelEntry {
         };
         Self {
             record: Mutex::new(record),
+            writing: Mutex::new(()),
             ready: RwLock::new(ready),
             progress: AtomicU64::new(f64::to_bits(progress)),
             deleted: AtomicBool::new(false),
@@ -199,6 +192,8 @@ pub struct SkippedFile {
 pub struct Registry {
     dir: PathBuf,
     sets: RwLock<BTreeMap<String, Arc<StoredSet>>>,
+    /// Held across a training set's deletion on disk (the map's lock only to change it).
+    deleting_sets: Mutex<()>,
     models: RwLock<BTreeMap<String, Arc<ModelEntry>>>,
     skipped: Vec<SkippedFile>,
     /// Set at shutdown: fits finishing after it are discarded (they were marked interrupted).
@@ -232,6 +227,7 @@ impl Registry {
         Ok(Self {
             dir,
             sets: RwLock::new(sets),
+            deleting_sets: Mutex::new(()),
             models: RwLock::new(models),
             skipped,
             closing: AtomicBool::new(false),
@@ -289,12 +285,12 @@ impl Registry {
         if !valid_id(id) {
             return Ok(false);
         }
-        let mut sets = write(&self.sets);
-        if !sets.contains_key(id) {
+        let _deleting = lock(&self.deleting_sets);
+        if !read(&self.sets).contains_key(id) {
             return Ok(false);
         }
         remove(&self.set_path(id))?;
-        sets.remove(id);
+        write(&self.sets).remove(id);
         Ok(true)
     }
 
@@ -357,7 +353,7 @@ impl Registry {
         let Some(entry) = self.model(id) else {
             return Ok(false);
         };
-        let record = lock(&entry.record);
+        let writing = lock(&entry.writing);
         if entry.is_deleted() {
             return Ok(false);
         }
@@ -366,7 +362,7 @@ impl Registry {
         remove(&self.record_path(id))?;
         remove(&self.model_path(id))?;
         entry.deleted.store(true, Ordering::Relaxed);
-        drop(record);
+        drop(writing);
         write(&self.models).remove(id);
         Ok(true)
     }
@@ -384,49 +380,61 @@ impl Registry {
         status: Status,
         error: Option<String>,
     ) -> io::Result<()> {
-        let mut record = lock(&entry.record);
+        let _writing = lock(&entry.writing);
         if entry.is_deleted() || self.closing.load(Ordering::Relaxed) {
             return Ok(());
         }
-        let mut next = record.clone();
+        let mut next = entry.record();
         next.status = status;
         next.error = error;
         next.updated_at = now();
         self.write_record(&next)?;
-        *record = next;
+        *lock(&entry.record) = next;
         Ok(())
     }
 
-    /// Stores a finished fit: the model file, then the record as `ready`. Returns `false` when
-    /// the model was deleted or the registry is closing, and nothing was written.
+    /// Stores a finished fit: the model file (before any lock), then, if the model is still
+    /// wanted, the record as `ready`. Returns `false` when the model was deleted or the
+    /// registry is closing, and leaves no model file behind then.
     pub fn finish_fit(&self, entry: &ModelEntry, model: Model) -> io::Result<bool> {
-        let mut record = lock(&entry.record);
-        if entry.is_deleted() || self.closing.load(Ordering::Relaxed) {
+        let unwanted = || entry.is_deleted() || self.closing.load(Ordering::Relaxed);
+        if unwanted() {
             return Ok(false);
         }
+        let path = self.model_path(&entry.id());
         let bytes = serde_json::to_vec(&model).map_err(io::Error::other)?;
-        write_atomic(&self.model_path(&record.id), &bytes)?;
-        let mut next = record.clone();
+        write_atomic(&path, &bytes)?;
+        drop(bytes);
+        let ready = Arc::new(ReadyModel::new(model));
+        let _writing = lock(&entry.writing);
+        if unwanted() {
+            // Deleted or interrupted while the file was written: it must not be served.
+            remove(&path)?;
+            return Ok(false);
+        }
+        let mut next = entry.record();
         next.status = Status::Ready;
         next.error = None;
         next.updated_at = now();
         self.write_record(&next)?;
-        *write(&entry.ready) = Some(Arc::new(ReadyModel::new(model)));
+        *write(&entry.ready) = Some(ready);
         entry.set_progress(1.0);
-        *record = next;
+        *lock(&entry.record) = next;
         Ok(true)
     }
 
     /// At shutdown: marks every queued or running fit `interrupted` and discards any fit that
     /// finishes later. Returns the ids marked.
     pub fn close(&self) -> Vec<String> {
+        // First, so that a fit finishing meanwhile cannot turn a marked record back to ready.
+        self.closing.store(true, Ordering::Relaxed);
         let mut marked = Vec::new();
         for entry in self.models() {
-            let mut record = lock(&entry.record);
-            if entry.is_deleted() || !matches!(record.status, Status::Queued | Status::Fitting) {
+            let _writing = lock(&entry.writing);
+            let mut next = entry.record();
+            if entry.is_deleted() || !matches!(next.status, Status::Queued | Status::Fitting) {
                 continue;
             }
-            let mut next = record.clone();
             next.status = Status::Interrupted;
             next.error = Some("the server stopped before the fit finished".into());
             next.updated_at = now();
@@ -434,9 +442,8 @@ impl Registry {
                 tracing::error!(model = %next.id, error = %e, "cannot record the interruption");
             }
             marked.push(next.id.clone());
-            *record = next;
+            *lock(&entry.record) = next;
         }
-        self.closing.store(true, Ordering::Relaxed);
         marked
     }
 

@@ -2,8 +2,8 @@
 //! and the middleware stack (request ids, tracing, metrics, problem bodies for every error,
 //! compression, optional CORS, timeout, body limit, panic catching).
 //!
-//! [`ROUTES`] is the one list of every route and method; the router is built from it and a
-//! test compares it with `openapi.yaml`.
+//! [`table`] is the one list of every route: method, path and handler; the router is built
+//! from it and a test compares it with `openapi.yaml`.
 
 pub mod models;
 pub mod ops;
@@ -18,10 +18,11 @@ use axum::Router;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{MatchedPath, Request, State};
+use axum::handler::Handler;
 use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{MethodFilter, MethodRouter, on};
+use axum::routing::MethodRouter;
 use serde::de::DeserializeOwned;
 use tower::ServiceBuilder;
 use tower_http::catch_panic::CatchPanicLayer;
@@ -33,84 +34,105 @@ use tower_http::trace::{DefaultOnResponse, TraceLayer};
 use tracing::Level;
 
 use super::AppState;
-use super::problem::{Problem, problem_fallback};
+use super::problem::{Kind, Problem, problem_fallback};
 
 /// Shared state as handlers take it.
 pub type AppStateRef = State<Arc<AppState>>;
 
-/// Every route: method and path (axum syntax, as in openapi.yaml).
-pub const ROUTES: &[(&str, &str)] = &[
-    ("GET", "/healthz"),
-    ("GET", "/readyz"),
-    ("GET", "/metrics"),
-    ("GET", "/openapi.yaml"),
-    ("POST", "/v1/training-sets"),
-    ("GET", "/v1/training-sets"),
-    ("GET", "/v1/training-sets/{id}"),
-    ("GET", "/v1/training-sets/{id}/trajectories/{index}"),
-    ("DELETE", "/v1/training-sets/{id}"),
-    ("POST", "/v1/models"),
-    ("GET", "/v1/models"),
-    ("POST", "/v1/models/import"),
-    ("GET", "/v1/models/{id}"),
-    ("DELETE", "/v1/models/{id}"),
-    ("GET", "/v1/models/{id}/export"),
-    ("POST", "/v1/models/{id}/evaluate"),
-    ("POST", "/v1/models/{id}/predict"),
-    ("GET", "/v1/models/{id}/stream"),
-    ("GET", "/v1/sessions"),
-    ("GET", "/v1/sessions/{id}/watch"),
-    ("GET", "/view"),
-    ("GET", "/view/view.js"),
-];
+/// One route: method, path (axum syntax, as in openapi.yaml) and handler.
+#[derive(Debug)]
+pub struct Route {
+    pub method: &'static str,
+    pub path: &'static str,
+    handler: MethodRouter<Arc<AppState>>,
+}
 
-fn handler(method: &str, path: &str) -> MethodRouter<Arc<AppState>> {
-    use axum::routing::{delete, get, post};
-    match (method, path) {
-        ("GET", "/healthz") => get(ops::healthz),
-        ("GET", "/readyz") => get(ops::readyz),
-        ("GET", "/metrics") => get(ops::metrics),
-        ("GET", "/openapi.yaml") => get(ops::openapi),
-        ("POST", "/v1/training-sets") => post(training_sets::create),
-        ("GET", "/v1/training-sets") => get(training_sets::list),
-        ("GET", "/v1/training-sets/{id}") => get(training_sets::get),
-        ("GET", "/v1/training-sets/{id}/trajectories/{index}") => get(training_sets::trajectory),
-        ("DELETE", "/v1/training-sets/{id}") => delete(training_sets::delete),
-        ("POST", "/v1/models") => post(models::create),
-        ("GET", "/v1/models") => get(models::list),
-        ("POST", "/v1/models/import") => post(models::import),
-        ("GET", "/v1/models/{id}") => get(models::get),
-        ("DELETE", "/v1/models/{id}") => delete(models::delete),
-        ("GET", "/v1/models/{id}/export") => get(models::export),
-        ("POST", "/v1/models/{id}/evaluate") => post(predict::evaluate),
-        ("POST", "/v1/models/{id}/predict") => post(predict::predict),
-        ("GET", "/v1/models/{id}/stream") => get(stream::handler),
-        ("GET", "/v1/sessions") => get(crate::session::live::list),
-        ("GET", "/v1/sessions/{id}/watch") => get(crate::session::live::watch),
-        ("GET", "/view") => get(crate::server::view::page),
-        ("GET", "/view/view.js") => get(crate::server::view::script),
-        _ => on(MethodFilter::GET, ops::unrouted),
+fn get<H, T>(path: &'static str, handler: H) -> Route
+where
+    H: Handler<T, Arc<AppState>>,
+    T: 'static,
+{
+    let handler = axum::routing::get(handler);
+    Route {
+        method: "GET",
+        path,
+        handler,
     }
+}
+
+fn post<H, T>(path: &'static str, handler: H) -> Route
+where
+    H: Handler<T, Arc<AppState>>,
+    T: 'static,
+{
+    let handler = axum::routing::post(handler);
+    Route {
+        method: "POST",
+        path,
+        handler,
+    }
+}
+
+fn delete<H, T>(path: &'static str, handler: H) -> Route
+where
+    H: Handler<T, Arc<AppState>>,
+    T: 'static,
+{
+    let handler = axum::routing::delete(handler);
+    Route {
+        method: "DELETE",
+        path,
+        handler,
+    }
+}
+
+/// Every route, each once; the router is built from it and a test compares it with
+/// `openapi.yaml`.
+pub fn table() -> Vec<Route> {
+    vec![
+        get("/healthz", ops::healthz),
+        get("/readyz", ops::readyz),
+        get("/metrics", ops::metrics),
+        get("/openapi.yaml", ops::openapi),
+        post("/v1/training-sets", training_sets::create),
+        get("/v1/training-sets", training_sets::list),
+        get("/v1/training-sets/{id}", training_sets::get),
+        get(
+            "/v1/training-sets/{id}/trajectories/{index}",
+            training_sets::trajectory,
+        ),
+        delete("/v1/training-sets/{id}", training_sets::delete),
+        post("/v1/models", models::create),
+        get("/v1/models", models::list),
+        post("/v1/models/import", models::import),
+        get("/v1/models/{id}", models::get),
+        delete("/v1/models/{id}", models::delete),
+        get("/v1/models/{id}/export", models::export),
+        post("/v1/models/{id}/evaluate", predict::evaluate),
+        post("/v1/models/{id}/predict", predict::predict),
+        get("/v1/models/{id}/stream", stream::handler),
+        get("/v1/sessions", stream::list),
+        get("/v1/sessions/{id}/watch", stream::watch),
+        get("/view", crate::server::view::page),
+        get("/view/view.js", crate::server::view::script),
+    ]
 }
 
 /// The application with its middleware.
 pub fn router(state: Arc<AppState>) -> Router {
+    // One method router per path, merged from the table's rows of that path.
+    let mut paths: std::collections::BTreeMap<&str, MethodRouter<Arc<AppState>>> =
+        std::collections::BTreeMap::new();
+    for route in table() {
+        let merged = match paths.remove(route.path) {
+            None => route.handler,
+            Some(existing) => existing.merge(route.handler),
+        };
+        paths.insert(route.path, merged);
+    }
     let mut router = Router::new();
-    let mut paths: Vec<&str> = ROUTES.iter().map(|(_, p)| *p).collect();
-    paths.sort_unstable();
-    paths.dedup();
-    for path in paths {
-        let mut methods: Option<MethodRouter<Arc<AppState>>> = None;
-        for (m, _) in ROUTES.iter().filter(|(_, p)| *p == path) {
-            let h = handler(m, path);
-            methods = Some(match methods {
-                None => h,
-                Some(existing) => existing.merge(h),
-            });
-        }
-        if let Some(methods) = methods {
-            router = router.route(path, methods);
-        }
+    for (path, methods) in paths {
+        router = router.route(path, methods);
     }
     let config = &state.config;
     let cors = (!config.cors_origins.is_empty()).then(|| {
@@ -132,11 +154,18 @@ pub fn router(state: Arc<AppState>) -> Router {
             StatusCode::REQUEST_TIMEOUT,
             config.request_timeout,
         ))
+        .layer(CatchPanicLayer::custom(|panic: Box<dyn std::any::Any + Send>| {
+            let message = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_default();
+            Problem::internal(format!("the handler panicked: {message}")).into_response()
+        }))
+        // Inside compression, which would encode the body it rewrites; outside panic catching.
+        .layer(middleware::from_fn(crate::server::problem::log_server_errors))
         .layer(ServiceBuilder::new().option_layer(cors))
         .layer(CompressionLayer::new())
-        .layer(CatchPanicLayer::custom(|_| {
-            Problem::internal("internal error while handling the request").into_response()
-        }))
         .layer(middleware::from_fn_with_state(
             state.clone(),
             crate::server::auth::require,
@@ -198,13 +227,13 @@ pub fn body(body: Result<Bytes, BytesRejection>, limit: usize) -> Result<Bytes, 
         if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
             Problem::new(
                 StatusCode::PAYLOAD_TOO_LARGE,
-                "too-large",
+                Kind::TooLarge,
                 format!(
                     "request body exceeds the limit of {limit} bytes (HANDOVER_MAX_BODY_BYTES)"
                 ),
             )
         } else {
-            Problem::new(e.status(), "body", e.body_text())
+            Problem::new(e.status(), Kind::Body, e.body_text())
         }
     })
 }
@@ -228,7 +257,7 @@ pub fn require_media_type(headers: &HeaderMap, expected: &[&str]) -> Result<Stri
         Some(m) if expected.contains(&m.as_str()) => Ok(m),
         found => Err(Problem::new(
             StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            "unsupported-media-type",
+            Kind::UnsupportedMediaType,
             format!(
                 "Content-Type must be {}, got {}",
                 expected.join(" or "),
@@ -246,7 +275,7 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, Problem> {
     de.end().map_err(|e| {
         Problem::new(
             StatusCode::BAD_REQUEST,
-            "malformed-json",
+            Kind::MalformedJson,
             format!("trailing characters after the JSON value: {e}"),
         )
     })?;
@@ -281,7 +310,7 @@ pub async fn compute<T: Send + 'static>(
         .map_err(|_| Problem::internal("the server is shutting down"))?;
     tokio::task::spawn_blocking(work)
         .await
-        .map_err(|_| Problem::internal("internal error while computing the response"))
+        .map_err(|e| Problem::internal(format!("the computation failed: {e}")))
 }
 
 /// Runs blocking file work on the blocking pool.
@@ -290,6 +319,6 @@ pub async fn blocking<T: Send + 'static>(
 ) -> Result<T, Problem> {
     tokio::task::spawn_blocking(work)
         .await
-        .map_err(|_| Problem::internal("internal error while writing to the models directory"))?
+        .map_err(|e| Problem::internal(format!("the models directory task failed: {e}")))?
         .map_err(|e| Problem::internal(format!("models directory: {e}")))
 }

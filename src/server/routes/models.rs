@@ -14,10 +14,11 @@ use super::{AppStateRef, blocking, body, compute, json, parse_json, require_medi
 use crate::classify::DecisionParams;
 use crate::evaluate::calibrate::Calibration;
 use crate::gp::{Hyperparameters, OUTPUTS};
+use crate::model::ReadyModel;
 use crate::model::{Model, ModelError, ModelOptions, PoseSpread};
 use crate::server::fits::{FitJob, QueueFull};
-use crate::server::problem::Problem;
-use crate::server::registry::{ModelEntry, ReadyModel, Status};
+use crate::server::problem::{Kind, Problem};
+use crate::server::registry::{ModelEntry, Status};
 
 /// A model as the API shows it.
 #[derive(Debug, Clone, Serialize)]
@@ -166,21 +167,13 @@ pub async fn create(
     let registry = state.registry.clone();
     let set_id = set.id.clone();
     let options = request.options;
-    let entry = blocking(move || registry.create_model(name, &set_id, options)).await?;
-    let id = entry.id();
-    match state.fits.submit(FitJob {
-        entry: entry.clone(),
-        set,
-    }) {
-        Ok(()) => {}
-        Err(QueueFull(job)) => {
-            let registry = state.registry.clone();
-            let id = id.clone();
-            blocking(move || registry.delete_model(&id)).await?;
-            drop(job);
+    // The place in the queue first: a refused fit writes nothing.
+    let place = match state.fits.reserve() {
+        Ok(place) => place,
+        Err(QueueFull) => {
             let mut response = Problem::new(
                 StatusCode::TOO_MANY_REQUESTS,
-                "fit-queue-full",
+                Kind::FitQueueFull,
                 format!(
                     "{} fits are already waiting (HANDOVER_FIT_QUEUE); try again when one has started",
                     state.fits.capacity()
@@ -192,7 +185,13 @@ pub async fn create(
                 .insert(header::RETRY_AFTER, HeaderValue::from_static("10"));
             return Ok(response);
         }
-    }
+    };
+    let entry = blocking(move || registry.create_model(name, &set_id, options)).await?;
+    let id = entry.id();
+    place.submit(FitJob {
+        entry: entry.clone(),
+        set,
+    });
     tracing::info!(model = %id, "fit queued");
     let resource = ModelResource::of(&entry);
     let location = resource.links.self_.clone();
@@ -227,7 +226,7 @@ pub fn find_ready(state: &AppStateRef, id: &str) -> Result<Arc<ReadyModel>, Prob
     entry.ready().ok_or_else(|| {
         Problem::new(
             StatusCode::CONFLICT,
-            "model-not-ready",
+            Kind::ModelNotReady,
             format!("model {id:?} is {}, not ready", entry.status().name()),
         )
     })
@@ -305,7 +304,7 @@ pub async fn import(
         }
         other => Problem::new(
             StatusCode::BAD_REQUEST,
-            "invalid-model",
+            Kind::InvalidModel,
             format!("not a model file: {other}"),
         ),
     })?;

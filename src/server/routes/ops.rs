@@ -5,7 +5,7 @@ use axum::response::{IntoResponse, Response};
 use serde_json::json;
 
 use super::{AppStateRef, json};
-use crate::server::problem::Problem;
+use crate::server::problem::{Kind, Problem};
 
 /// The contract, as served at `/openapi.yaml`.
 pub const OPENAPI_YAML: &str = include_str!("../../../openapi.yaml");
@@ -64,7 +64,7 @@ pub async fn openapi() -> Response {
 pub async fn unrouted() -> Response {
     Problem::new(
         StatusCode::NOT_FOUND,
-        "no-route",
+        Kind::NoRoute,
         "no such route (see /openapi.yaml)",
     )
     .into_response()

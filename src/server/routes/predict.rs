@@ -14,7 +14,7 @@ use super::{AppStateRef, body, compute, json, parse_json, require_media_type};
 use crate::classify::{DecisionOverrides, Event};
 use crate::dataset::{Format, SampleDoc, read_training_set};
 use crate::evaluate::report::{EvaluateError, evaluate as evaluate_model};
-use crate::server::problem::{FieldError, Problem};
+use crate::server::problem::{FieldError, Kind, Problem};
 use crate::session::{PredictionDoc, Session, StateDoc};
 
 /// `POST /v1/models/{id}/evaluate`: the body is a labelled test set (JSON or CSV); query
@@ -39,7 +39,7 @@ pub async fn evaluate(
         .decision
         .with(&overrides)
         .map_err(|e| Problem::invalid_param("?", e))?;
-    let limits = state.config.limits;
+    let limits = state.config.limits.limits();
     let report = compute(&state, move || {
         let test = read_training_set(&bytes, format, &limits).map_err(Problem::from)?;
         evaluate_model(&ready.model, &test, params).map_err(|e| match e {
@@ -48,7 +48,7 @@ pub async fn evaluate(
             }
             other => Problem::new(
                 StatusCode::UNPROCESSABLE_ENTITY,
-                "validation",
+                Kind::Validation,
                 other.to_string(),
             ),
         })
@@ -131,7 +131,7 @@ pub async fn predict(
             errors.truncate(MAX_LISTED_ERRORS);
             let mut problem = Problem::new(
                 StatusCode::UNPROCESSABLE_ENTITY,
-                "validation",
+                Kind::Validation,
                 format!(
                     "{total} problem{} in the samples",
                     if total == 1 { "" } else { "s" }

@@ -1,6 +1,10 @@
-//! `GET /v1/models/{id}/stream` (WebSocket): the upgrade and its session permit, and the
-//! adapter from the socket to the transport-independent session loop
-//! ([`crate::session::engine`]).
+//! The WebSocket routes: `GET /v1/models/{id}/stream` (a streaming session) and
+//! `GET /v1/sessions/{id}/watch` (a watcher), each an upgrade with a session permit and an
+//! adapter from the socket to a transport-independent loop ([`crate::session::engine::run`],
+//! [`crate::session::live::run_watcher`]); and `GET /v1/sessions`, the open sessions.
+//!
+//! Every upgraded connection holds one of the `HANDOVER_MAX_SESSIONS` permits until its loop
+//! has sent its close frame, so that shutdown can wait for all of them ([`crate::server`]).
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -10,15 +14,18 @@ use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path, Query};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use futures_util::{SinkExt, StreamExt};
+use futures_util::{Sink, SinkExt, Stream, StreamExt};
+use serde::Serialize;
 use tokio::sync::OwnedSemaphorePermit;
 
-use super::AppStateRef;
 use super::models::find_ready;
-use crate::server::AppState;
-use crate::server::problem::Problem;
+use super::{AppStateRef, json};
 use crate::classify::DecisionOverrides;
+use crate::server::AppState;
+use crate::server::problem::{Kind, Problem};
+use crate::server::registry::files::now;
 use crate::session::engine::{self, Inbound, Outbound, SessionOptions};
+use crate::session::live::{self, LiveSession};
 use crate::session::protocol;
 
 /// `GET /v1/models/{id}/stream`: 404 / 409 before the upgrade for an unknown or unready
@@ -43,7 +50,9 @@ pub async fn handler(
         Ok(permit) => permit,
         Err(refused) => return Ok(refused),
     };
-    let registration = state.live.register(&id, ready.model.labels(), params);
+    let registration = state
+        .live
+        .register(&id, now(), ready.model.labels(), params);
     let options = SessionOptions {
         live: Some(registration.session.clone()),
         model_id: id,
@@ -65,31 +74,33 @@ pub async fn handler(
         }))
 }
 
-pub(crate) type UpgradeRequest =
+type UpgradeRequest =
     Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>;
 
 /// 426 for a request that is not a WebSocket upgrade.
-pub(crate) fn require_upgrade(upgrade: UpgradeRequest) -> Result<WebSocketUpgrade, Problem> {
+fn require_upgrade(upgrade: UpgradeRequest) -> Result<WebSocketUpgrade, Problem> {
     upgrade.map_err(|e| {
         Problem::new(
             StatusCode::UPGRADE_REQUIRED,
-            "websocket-required",
+            Kind::WebsocketRequired,
             format!("this route is a WebSocket: {}", e.body_text()),
         )
     })
 }
 
 /// One of the `HANDOVER_MAX_SESSIONS` permits (sessions and watchers), or the 503 to answer.
-pub(crate) fn session_permit(state: &AppStateRef) -> Result<OwnedSemaphorePermit, Response> {
+fn session_permit(state: &AppStateRef) -> Result<OwnedSemaphorePermit, Response> {
     state.sessions.clone().try_acquire_owned().map_err(|_| {
+        let detail = format!(
+            "the server holds its limit of {} sessions and watchers (HANDOVER_MAX_SESSIONS)",
+            state.config.max_sessions
+        );
         let mut response = Problem::new(
             StatusCode::SERVICE_UNAVAILABLE,
-            "too-many-sessions",
-            format!(
-                "the server holds its limit of {} sessions and watchers (HANDOVER_MAX_SESSIONS)",
-                state.config.max_sessions
-            ),
+            Kind::TooManySessions,
+            detail.clone(),
         )
+        .with_cause(detail)
         .into_response();
         response
             .headers_mut()
@@ -98,16 +109,13 @@ pub(crate) fn session_permit(state: &AppStateRef) -> Result<OwnedSemaphorePermit
     })
 }
 
-async fn serve_socket(
+/// A socket as the loops take it: a stream of [`Inbound`] and a sink of [`Outbound`] frames.
+fn split(
     socket: WebSocket,
-    model: Arc<crate::server::registry::ReadyModel>,
-    options: SessionOptions,
-    state: Arc<AppState>,
+) -> (
+    impl Stream<Item = Inbound> + Unpin,
+    impl Sink<Outbound> + Unpin,
 ) {
-    let metrics = &state.metrics;
-    metrics.sessions_active.fetch_add(1, Ordering::Relaxed);
-    metrics.sessions_total.fetch_add(1, Ordering::Relaxed);
-    tracing::info!(model = %options.model_id, "session opened");
     let (sink, stream) = socket.split();
     let incoming = stream.filter_map(|m| async move {
         match m {
@@ -126,16 +134,110 @@ async fn serve_socket(
             })),
         })
     });
+    (Box::pin(incoming), Box::pin(outgoing))
+}
+
+async fn serve_socket(
+    socket: WebSocket,
+    model: Arc<crate::model::ReadyModel>,
+    options: SessionOptions,
+    state: Arc<AppState>,
+) {
+    let metrics = &state.metrics;
+    metrics.sessions_active.fetch_add(1, Ordering::Relaxed);
+    metrics.sessions_total.fetch_add(1, Ordering::Relaxed);
+    tracing::info!(model = %options.model_id, "session opened");
+    let (incoming, outgoing) = split(socket);
     let model_id = options.model_id.clone();
     engine::run(
-        Box::pin(incoming),
-        Box::pin(outgoing),
+        incoming,
+        outgoing,
         model,
         options,
-        metrics,
+        &metrics.samples_total,
         state.shutdown.subscribe(),
     )
     .await;
     metrics.sessions_active.fetch_sub(1, Ordering::Relaxed);
     tracing::info!(model = %model_id, "session closed");
+}
+
+/// A session in `GET /v1/sessions`.
+#[derive(Debug, Serialize)]
+struct SessionResource<'a> {
+    id: &'a str,
+    model: &'a str,
+    opened_at: &'a str,
+    samples: usize,
+    watchers: usize,
+    links: Links,
+}
+
+#[derive(Debug, Serialize)]
+struct Links {
+    watch: String,
+    model: String,
+}
+
+impl<'a> From<&'a LiveSession> for SessionResource<'a> {
+    fn from(s: &'a LiveSession) -> Self {
+        Self {
+            id: &s.id,
+            model: &s.model,
+            opened_at: &s.opened_at,
+            samples: s.samples.load(Ordering::Relaxed),
+            watchers: s.watchers(),
+            links: Links {
+                watch: format!("/v1/sessions/{}/watch", s.id),
+                model: format!("/v1/models/{}", s.model),
+            },
+        }
+    }
+}
+
+/// `GET /v1/sessions`.
+pub async fn list(state: AppStateRef) -> Response {
+    let open = state.live.list();
+    let items: Vec<SessionResource<'_>> = open.iter().map(|s| s.as_ref().into()).collect();
+    json(StatusCode::OK, &serde_json::json!({ "items": items }))
+}
+
+/// `GET /v1/sessions/{id}/watch`: 404 for a session that is not open, 503 at the session limit.
+pub async fn watch(
+    state: AppStateRef,
+    Path(id): Path<String>,
+    upgrade: UpgradeRequest,
+) -> Result<Response, Problem> {
+    let live = state
+        .live
+        .get(&id)
+        .ok_or_else(|| Problem::not_found("open session", &id))?;
+    let upgrade = require_upgrade(upgrade)?;
+    let permit = match session_permit(&state) {
+        Ok(permit) => permit,
+        Err(refused) => return Ok(refused),
+    };
+    let state: Arc<AppState> = state.0.clone();
+    Ok(upgrade
+        .max_message_size(protocol::MAX_MESSAGE_BYTES)
+        .on_upgrade(move |socket| async move {
+            let _permit = permit;
+            serve_watcher(socket, live, state).await;
+        }))
+}
+
+async fn serve_watcher(socket: WebSocket, live: Arc<LiveSession>, state: Arc<AppState>) {
+    let metrics = &state.metrics;
+    metrics.watchers_active.fetch_add(1, Ordering::Relaxed);
+    let (incoming, outgoing) = split(socket);
+    // A watcher that takes no frame for the idle timeout is dropped, as a session's client is.
+    live::run_watcher(
+        incoming,
+        outgoing,
+        live,
+        state.config.session_idle_timeout,
+        state.shutdown.subscribe(),
+    )
+    .await;
+    metrics.watchers_active.fetch_sub(1, Ordering::Relaxed);
 }

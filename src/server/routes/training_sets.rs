@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{AppStateRef, blocking, body, compute, json, require_media_type};
 use crate::dataset::{ConditionSummary, Format, read_training_set};
-use crate::server::problem::Problem;
+use crate::server::problem::{Kind, Problem};
 use crate::server::registry::StoredSet;
 
 /// A stored training set as the API shows it.
@@ -86,7 +86,7 @@ pub async fn create(
     if let Some(name) = &query.name {
         check_name(name, "?name")?;
     }
-    let limits = state.config.limits;
+    let limits = state.config.limits.limits();
     let mut set = compute(&state, move || read_training_set(&bytes, format, &limits))
         .await?
         .map_err(Problem::from)?;
@@ -154,7 +154,7 @@ pub async fn trajectory(
     let n: usize = index.parse().map_err(|_| {
         Problem::new(
             StatusCode::BAD_REQUEST,
-            "path",
+            Kind::Path,
             format!(
                 "a trajectory index is a whole number from 0 to {}, not {index:?}",
                 total.saturating_sub(1)
@@ -170,7 +170,7 @@ pub async fn trajectory(
     let Some((condition, tr)) = found else {
         return Err(Problem::new(
             StatusCode::NOT_FOUND,
-            "not-found",
+            Kind::NotFound,
             format!(
                 "training set {id:?} has {total} trajectories (0 to {}), not {n}",
                 total.saturating_sub(1)
