@@ -341,7 +341,7 @@ impl Model {
                     );
                 }
                 // One observer per stream serves every condition: one velocity lag.
-                if e.lag_s != self.final_pose_lag() {
+                if e.lag_s.to_bits() != self.final_pose_lag().to_bits() {
                     return bad(
                         format!("/conditions/{c}/final_pose/lag_s"),
                         "every condition's final-pose estimator must use the same lag_s",

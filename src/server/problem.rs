@@ -120,7 +120,7 @@ pub struct Problem {
     /// `urn:handover:problem:{kind}`, one per kind of failure (listed in openapi.yaml).
     #[serde(rename = "type")]
     pub type_uri: String,
-    pub title: String,
+    pub title: &'static str,
     pub status: u16,
     pub detail: String,
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -130,7 +130,7 @@ pub struct Problem {
     pub omitted: usize,
     /// What went wrong inside, for the log only (internal errors).
     #[serde(skip)]
-    pub cause: Option<String>,
+    pub cause: Option<Box<str>>,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -141,7 +141,7 @@ impl Problem {
     pub fn new(status: StatusCode, kind: Kind, detail: impl Into<String>) -> Self {
         Self {
             type_uri: format!("urn:handover:problem:{}", kind.name()),
-            title: status.canonical_reason().unwrap_or("Error").to_string(),
+            title: status.canonical_reason().unwrap_or("Error"),
             status: status.as_u16(),
             detail: detail.into(),
             errors: Vec::new(),
@@ -152,7 +152,7 @@ impl Problem {
 
     /// What the log says of a server error (see [`log_server_errors`]).
     pub fn with_cause(mut self, cause: impl Into<String>) -> Self {
-        self.cause = Some(cause.into());
+        self.cause = Some(cause.into().into_boxed_str());
         self
     }
 
@@ -306,7 +306,9 @@ impl IntoResponse for Problem {
             .headers_mut()
             .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
         if let Some(cause) = self.cause {
-            response.extensions_mut().insert(ServerErrorCause(cause));
+            response
+                .extensions_mut()
+                .insert(ServerErrorCause(cause.into()));
         }
         response
     }

@@ -277,7 +277,114 @@ pub async fn run_watcher<I, O>(
 
 #[cfg(test)]
 mod tests {
+    use std::convert::Infallible;
+
+    use futures_util::stream;
+
     use super::*;
+
+    /// Runs a watcher of `live` that never sends anything; returns what it was sent.
+    fn watcher(
+        live: Arc<LiveSession>,
+        shutdown: watch::Receiver<bool>,
+    ) -> (tokio::task::JoinHandle<()>, Arc<Mutex<Vec<Outbound>>>) {
+        let sent = Arc::new(Mutex::new(Vec::new()));
+        let sink = futures_util::sink::unfold(sent.clone(), |sent, o: Outbound| async move {
+            sent.lock().expect("lock").push(o);
+            Ok::<_, Infallible>(sent)
+        });
+        let incoming = stream::pending::<Inbound>();
+        let run = run_watcher(
+            incoming,
+            Box::pin(sink),
+            live,
+            Duration::from_secs(5),
+            shutdown,
+        );
+        (tokio::spawn(run), sent)
+    }
+
+    fn texts(sent: &Mutex<Vec<Outbound>>) -> Vec<String> {
+        let sent = sent.lock().expect("lock");
+        sent.iter()
+            .filter_map(|o| match o {
+                Outbound::Text(t) => Some(t.clone()),
+                Outbound::Close { .. } => None,
+            })
+            .collect()
+    }
+
+    async fn settle() {
+        for _ in 0..20 {
+            tokio::task::yield_now().await;
+        }
+    }
+
+    /// A late watcher gets the hello, the kept events and latest prediction, then every frame
+    /// published after it joined; the session's end closes it with 1000.
+    #[tokio::test]
+    async fn a_watcher_gets_what_was_kept_then_every_frame_and_1000_at_the_end() {
+        let sessions = Arc::new(LiveSessions::default());
+        let registration = sessions.register(
+            "m",
+            "2026-01-01T00:00:00Z".into(),
+            vec!["a".into()],
+            DecisionParams::default(),
+        );
+        let live = registration.session.clone();
+        live.publish("unwatched: dropped");
+        live.publish_kept(r#"{"type":"nominated"}"#, Kept::Event);
+        live.publish_kept(r#"{"type":"prediction","n":1}"#, Kept::Prediction);
+        live.publish_kept(r#"{"type":"prediction","n":2}"#, Kept::Prediction);
+        let (_tx, rx) = watch::channel(false);
+        let (run, sent) = watcher(live.clone(), rx);
+        settle().await;
+        assert_eq!(live.watchers(), 1);
+        live.publish(r#"{"type":"probabilities"}"#);
+        settle().await;
+        drop(live);
+        drop(registration);
+        run.await.expect("watcher");
+        let texts = texts(&sent);
+        let hello: serde_json::Value = serde_json::from_str(&texts[0]).expect("json");
+        assert_eq!(hello["type"], "watching");
+        assert_eq!(hello["session"], "s1");
+        assert_eq!(
+            texts[1..],
+            [
+                r#"{"type":"nominated"}"#,
+                r#"{"type":"prediction","n":2}"#,
+                r#"{"type":"probabilities"}"#
+            ]
+        );
+        let last = sent.lock().expect("lock").last().cloned();
+        assert_eq!(
+            last,
+            Some(Outbound::Close {
+                code: close::NORMAL,
+                reason: "the session ended".into()
+            })
+        );
+    }
+
+    #[tokio::test]
+    async fn shutdown_closes_a_watcher_with_1001() {
+        let sessions = Arc::new(LiveSessions::default());
+        let registration = sessions.register("m", String::new(), vec![], DecisionParams::default());
+        let (tx, rx) = watch::channel(false);
+        let (run, sent) = watcher(registration.session.clone(), rx);
+        settle().await;
+        tx.send_replace(true);
+        run.await.expect("watcher");
+        let last = sent.lock().expect("lock").last().cloned();
+        assert!(matches!(
+            last,
+            Some(Outbound::Close {
+                code: close::GOING_AWAY,
+                ..
+            })
+        ));
+    }
 
     #[test]
     fn sessions_are_listed_oldest_first_and_found_by_id() {

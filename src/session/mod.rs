@@ -361,7 +361,7 @@ mod tests {
                 &final_pose.orientation_array()
             ));
             assert!(close(&served.rollout_final_pose.position, &rolled.position));
-            assert_eq!(served.rollout_final_pose.t, rolled.t);
+            assert!((served.rollout_final_pose.t - rolled.t).abs() < 1e-12);
             assert_eq!(served.horizon_steps, out.len());
             compared += 1;
         }
