@@ -359,7 +359,7 @@ async fn the_replay_client_prints_the_nomination_with_latencies() {
 
 /// `examples/stream.py` runs against a real server and reports the nomination. It imports the
 /// Python client from `clients/python/src` (through `PYTHONPATH`, so the package need not be
-/// installed; its dependencies `httpx` and `websockets` must be, as `.ci/run` does).
+/// installed; its dependencies `httpx` and `websockets` must be, as `tests/run` does).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_python_example_streams_a_trajectory() {
     let dir = demo_dir();
