@@ -1513,7 +1513,7 @@ components:
     FitOptions:
       type: object
       description: How a model's GPs were fitted (as emitted; every field present).
-      required: [kernel, max_points, subsample, hyper_points, dedup, resample_hz, starts, max_iter]
+      required: [kernel, max_points, subsample, hyper_points, dedup, resample_hz, starts, max_iter, sparse]
       additionalProperties: false
       properties:
         kernel:
@@ -1542,6 +1542,11 @@ components:
           type: integer
           minimum: 0
           description: Iteration limit of each optimiser run.
+        sparse:
+          oneOf:
+            - $ref: '#/components/schemas/SparseOptions'
+            - type: 'null'
+          description: The sparse predictor every prediction comes from (`null`, the exact GP on `max_points` inputs).
     FitOptionsInput:
       type: object
       description: How to fit a model's GPs. Every field has a default.
@@ -1587,6 +1592,33 @@ components:
           minimum: 1
           maximum: 10000
           default: 100
+        sparse:
+          oneOf:
+            - $ref: '#/components/schemas/SparseOptions'
+            - type: 'null'
+          default: {method: vfe, inducing: 150, training_points: 10000}
+          description: Predict with a sparse GP (VFE or FITC) from `inducing` poses on up to `training_points` inputs per condition, with the hyperparameters of the exact fit (`null`, the exact GP on `max_points` inputs).
+    SparseOptions:
+      type: object
+      description: A sparse predictor (VFE, Titsias 2009, or FITC, Snelson 2006). Every field has a default.
+      additionalProperties: false
+      properties:
+        method:
+          type: string
+          enum: [vfe, fitc]
+          default: vfe
+        inducing:
+          type: integer
+          minimum: 2
+          maximum: 1000
+          default: 150
+          description: Inducing poses, chosen from the inputs by farthest-point sampling in d_mag.
+        training_points:
+          type: integer
+          minimum: 2
+          maximum: 50000
+          default: 10000
+          description: Most inputs the predictor conditions on (a stride subset when there are more).
     DecisionParams:
       type: object
       description: Every parameter of the decision rules (paper section III-B, SPEC 6).

@@ -127,6 +127,24 @@ impl ModelOptions {
         {
             return bad("/fit/resample_hz", format!("{hz} is not in (0, 10000] Hz"));
         }
+        if let Some(sparse) = &fit.sparse {
+            use crate::gp::sparse::{MAX_INDUCING, MAX_TRAINING_POINTS};
+            if !(2..=MAX_INDUCING).contains(&sparse.inducing) {
+                return bad(
+                    "/fit/sparse/inducing",
+                    format!("{} is not in 2..={MAX_INDUCING}", sparse.inducing),
+                );
+            }
+            if !(2..=MAX_TRAINING_POINTS).contains(&sparse.training_points) {
+                return bad(
+                    "/fit/sparse/training_points",
+                    format!(
+                        "{} is not in 2..={MAX_TRAINING_POINTS}",
+                        sparse.training_points
+                    ),
+                );
+            }
+        }
         if !(1..=MAX_STARTS).contains(&fit.starts) {
             return bad(
                 "/fit/starts",
@@ -257,14 +275,32 @@ impl Model {
         #[derive(Deserialize)]
         struct Header {
             format_version: u32,
+            options: Option<HeaderOptions>,
+        }
+        #[derive(Deserialize)]
+        struct HeaderOptions {
+            fit: Option<serde_json::Map<String, serde_json::Value>>,
         }
         let header: Header = serde_json::from_slice(bytes)?;
+        let predates_sparse = header
+            .options
+            .and_then(|o| o.fit)
+            .is_some_and(|fit| !fit.contains_key("sparse"));
         if header.format_version != FORMAT_VERSION {
             return Err(ModelError::Version {
                 found: header.format_version,
             });
         }
-        Ok(serde_json::from_slice(bytes)?)
+        let mut model: Self = serde_json::from_slice(bytes)?;
+        // A file from before sparse predictors reads its fit options with the default sparse
+        // predictor; what it was fitted with, and serves, is the exact GP.
+        if predates_sparse {
+            model.options.fit.sparse = None;
+            for c in &mut model.conditions {
+                c.gp.options.sparse = None;
+            }
+        }
+        Ok(model)
     }
 
     /// Checks what deserialisation cannot: the model is internally consistent, so serving it
@@ -495,6 +531,51 @@ mod tests {
         };
         assert!(back.conditions[0].predict_final(&observed).is_none());
         assert!(model.conditions[0].predict_final(&observed).is_some());
+    }
+
+    #[test]
+    fn the_demo_model_file_from_before_sparse_predictors_loads_with_the_exact_gp() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/models/demo.model.json");
+        let model = Model::from_json(&std::fs::read(path).unwrap()).unwrap();
+        assert!(model.options.fit.sparse.is_none());
+        for c in &model.conditions {
+            assert!(c.gp.sparse().is_none(), "{}", c.label);
+            assert!(c.gp.options.sparse.is_none(), "{}", c.label);
+            let p = c.gp.predict(&c.trajectories[0][10]);
+            assert!(p.mean.iter().all(|m| m.is_finite()));
+            assert!(p.variance.iter().all(|v| *v >= 0.0));
+        }
+    }
+
+    #[test]
+    fn a_fitted_model_serves_and_stores_its_sparse_predictors() {
+        let set = TrainingSet::from_doc(generate(&SynthOptions {
+            seed: 4,
+            conditions: 2,
+            trajectories: 3,
+            rate_hz: 60.0,
+        }))
+        .unwrap();
+        let mut options = ModelOptions::default();
+        options.fit.kernel = KernelKind::Product;
+        options.fit.max_points = Some(200);
+        options.fit.hyper_points = Some(60);
+        options.fit.sparse = Some(crate::gp::SparseOptions {
+            inducing: 50,
+            ..Default::default()
+        });
+        options.calibrate = false;
+        let model = Model::fit(&set, "sparse", options, &|_| {}).unwrap();
+        let back = Model::from_json(&serde_json::to_vec(&model).unwrap()).unwrap();
+        assert_eq!(back.options, model.options);
+        let x = set.conditions[0].trajectories[1].poses[30].packed();
+        for (a, b) in model.conditions.iter().zip(&back.conditions) {
+            let sparse = a.gp.sparse().expect("a sparse predictor");
+            assert_eq!(sparse.inducing(), 50);
+            assert_eq!(sparse.training_points(), a.gp.points_total);
+            assert_eq!(b.gp.sparse().map(|s| s.inducing()), Some(50));
+            assert_eq!(a.gp.predict(&x), b.gp.predict(&x));
+        }
     }
 
     #[test]

@@ -5,6 +5,13 @@
 //! the current rolled-out pose and `dt` the condition's median sample period. Each predicted
 //! pose carries the predictive standard deviation of the six velocities at the pose it was
 //! reached from (latent, i.e. without `sigma_n`).
+//!
+//! Cost per step: with the sparse predictor a model fits by default ([`crate::gp::sparse`],
+//! `m` inducing poses) the mean takes `m` pose features and `6 m` exponentials, a variance
+//! `6 m^2` more multiply-adds; with an exact GP of `n` inputs, `n`, `6 n` and `3 n^2`
+//! (triangular solves). At the paper's scale a 250-step rollout with variances every 50
+//! steps takes well under a millisecond with `m = 150` (BENCHMARKS.md, `cargo bench --bench
+//! sparse_gp -- rollout`).
 
 use serde::{Deserialize, Serialize};
 
@@ -28,8 +35,9 @@ impl PredictedPose {
     }
 }
 
-/// How variances are computed along a rollout: every step costs `O(n^2)` per output, so a
-/// long horizon may take them every `stride` steps and carry the last value in between.
+/// How variances are computed along a rollout: each costs `O(m^2)` (sparse) or `O(n^2)`
+/// (exact) per output, so a long horizon may take them every `stride` steps and carry the
+/// last value in between.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct StdStride(pub usize);
 

@@ -1,7 +1,7 @@
 //! Options shared by `fit` and `evaluate`: how a model is fitted and how it classifies.
 
 use crate::classify::{DecisionOverrides, DecisionParams, InvalidParam, Similarity};
-use crate::gp::{FitOptions, KernelKind, Subsample};
+use crate::gp::{FitOptions, KernelKind, SparseMethod, SparseOptions, Subsample};
 use crate::model::ModelOptions;
 
 /// Fitting and classification options (defaults: those of [`ModelOptions::default`]).
@@ -40,6 +40,13 @@ pub struct ModelArgs {
     /// targets (recordings with irregular time stamps).
     #[arg(long, value_name = "HZ")]
     pub resample: Option<f64>,
+    /// Inducing poses of the sparse predictor each condition serves (0: predict with the
+    /// exact GP on the --max-points inputs).
+    #[arg(long, value_name = "M")]
+    pub sparse_inducing: Option<usize>,
+    /// Sparse approximation: vfe (Titsias 2009) or fitc (Snelson 2006).
+    #[arg(long, value_enum, default_value_t = SparseMethodArg::Vfe)]
+    pub sparse_method: SparseMethodArg,
     /// Keep the decision thresholds given (or the built-in defaults) instead of choosing them
     /// by leave-one-trajectory-out on the training set.
     #[arg(long)]
@@ -115,6 +122,12 @@ pub enum SimilarityArg {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SparseMethodArg {
+    Vfe,
+    Fitc,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum SubsampleArg {
     Stride,
     FarthestPoint,
@@ -168,6 +181,17 @@ impl ModelArgs {
             hyper_points: zero_is_all(self.hyper_points, defaults.fit.hyper_points),
             dedup: self.dedup,
             resample_hz: self.resample,
+            sparse: match (self.sparse_inducing, defaults.fit.sparse) {
+                (Some(0), _) | (_, None) => None,
+                (inducing, Some(d)) => Some(SparseOptions {
+                    method: match self.sparse_method {
+                        SparseMethodArg::Vfe => SparseMethod::Vfe,
+                        SparseMethodArg::Fitc => SparseMethod::Fitc,
+                    },
+                    inducing: inducing.unwrap_or(d.inducing),
+                    ..d
+                }),
+            },
             ..defaults.fit
         };
         let t = self.temperature;

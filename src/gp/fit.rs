@@ -28,6 +28,7 @@ use super::kernel::{Kernel, KernelKind, kernel_for};
 use super::lbfgsb::{LbfgsbOptions, minimize};
 use super::lml::{LmlWorkspace, log_marginal_likelihood, solve_alpha};
 use super::model::{ConditionGp, ConditionGpDoc};
+use super::sparse::{SparseGp, SparseOptions};
 use super::subsample::{Subsample, stride_indices};
 use super::{GpError, OUTPUTS};
 use crate::dataset::{Condition, TrainingSet, Trajectory};
@@ -61,6 +62,11 @@ pub struct FitOptions {
     pub starts: usize,
     /// Iteration limit of each optimiser run.
     pub max_iter: usize,
+    /// Predict with a sparse GP ([`super::sparse`]) on every input of the condition, with
+    /// the hyperparameters fitted here; `None`: the exact GP on the `max_points` inputs.
+    /// A model file written before it existed has no sparse predictors and reads as `None`
+    /// ([`ConditionGp`]'s and [`crate::model::Model::from_json`]'s normalisation).
+    pub sparse: Option<SparseOptions>,
 }
 
 impl Default for FitOptions {
@@ -74,6 +80,7 @@ impl Default for FitOptions {
             resample_hz: None,
             starts: 3,
             max_iter: 100,
+            sparse: Some(SparseOptions::default()),
         }
     }
 }
@@ -176,6 +183,9 @@ fn validate(opts: &FitOptions) -> Result<(), GpError> {
     if opts.hyper_points.is_some_and(|m| m < 2) {
         return bad("hyper_points must be at least 2");
     }
+    if let Some(problem) = opts.sparse.as_ref().and_then(SparseOptions::problem) {
+        return bad(&problem);
+    }
     Ok(())
 }
 
@@ -240,6 +250,45 @@ fn fit_condition_inner(
     retry: &(dyn Fn() + Sync),
 ) -> Result<ConditionGp, GpError> {
     let data = condition_data(label, condition, opts.dedup, opts.resample_hz)?;
+    let gp = fit_exact(label, &data, opts, tick, retry)?;
+    match &opts.sparse {
+        Some(sparse) => with_sparse(gp, &data, sparse),
+        None => Ok(gp),
+    }
+}
+
+/// `gp` predicting with a sparse GP on `data` (the condition's inputs and targets) with its
+/// hyperparameters; the exact GP is kept, and the reason recorded, if `K_uu` does not factor.
+pub fn with_sparse(
+    mut gp: ConditionGp,
+    data: &ConditionData,
+    opts: &SparseOptions,
+) -> Result<ConditionGp, GpError> {
+    match SparseGp::fit(
+        &gp.label,
+        gp.kernel,
+        &gp.hyper,
+        &gp.jitter,
+        &data.inputs,
+        &data.targets,
+        opts,
+    ) {
+        Ok(sparse) => Ok(gp.with_sparse(sparse)),
+        Err(e @ GpError::NotPositiveDefinite { .. }) => {
+            gp.kernel_reason = format!("{}; exact predictor kept: {e}", gp.kernel_reason);
+            Ok(gp)
+        }
+        Err(e) => Err(e),
+    }
+}
+
+fn fit_exact(
+    label: &str,
+    data: &ConditionData,
+    opts: &FitOptions,
+    tick: &(dyn Fn() + Sync),
+    retry: &(dyn Fn() + Sync),
+) -> Result<ConditionGp, GpError> {
     let m = opts.max_points.unwrap_or(usize::MAX);
     let idx = opts.subsample.indices(&data.inputs, m);
     let inputs: Vec<PackedPose> = idx.iter().map(|&i| data.inputs[i]).collect();
@@ -379,6 +428,7 @@ impl Prepared<'_> {
             options: opts.clone(),
             inputs: self.inputs.clone(),
             targets: self.targets.clone(),
+            sparse: None,
         };
         Ok(ConditionGp::from_factors(doc, jitter, factors))
     }

@@ -15,6 +15,9 @@
 //! - [`fit`]: [`FitOptions`], [`fit_condition`], [`fit_conditions`].
 //! - [`model`]: the fitted [`ConditionGp`] and its predictions (Rasmussen & Williams eqs.
 //!   2.25-2.26: `mean = k*^T alpha`, `var = k(x, x) - v^T v`, `L v = k*`).
+//! - [`sparse`]: the served predictor, VFE (Titsias 2009) or FITC (Snelson 2006) from `m`
+//!   inducing poses with the exact GP's hyperparameters: `mean = k_u(x)^T w`,
+//!   `var = k(x, x) - k_u(x)^T D k_u(x)`, `O(m^2)` per pose instead of `O(n^2)`.
 
 pub mod cholesky;
 mod fastmath;
@@ -24,11 +27,13 @@ pub mod kernel;
 pub mod lbfgsb;
 pub mod lml;
 pub mod model;
+pub mod sparse;
 pub mod subsample;
 
 pub use fit::{FitOptions, fit_condition, fit_conditions};
 pub use kernel::{Hyperparameters, Kernel, KernelKind, kernel_value};
 pub use model::{ConditionGp, PredictScratch, Prediction};
+pub use sparse::{SparseGp, SparseMethod, SparseOptions};
 pub use subsample::Subsample;
 
 use crate::geometry::motion::MotionError;

@@ -27,6 +27,7 @@ use super::fit::FitOptions;
 use super::gram::{PairFeatures, fill_gram_lower};
 use super::kernel::{Hyperparameters, KernelKind, kernel_for};
 use super::lml::solve_alpha;
+use super::sparse::{SparseGp, SparseGpDoc, SparseScratch};
 use super::{GpError, OUTPUTS, fastmath};
 use crate::geometry::PackedPose;
 
@@ -44,6 +45,7 @@ pub struct PredictScratch {
     u: Vec<f64>,
     v: Vec<f64>,
     kstar: Mat<f64>,
+    sparse: Option<SparseScratch>,
 }
 
 /// What is stored of a fitted GP: everything but the derived matrices.
@@ -62,6 +64,10 @@ pub struct ConditionGpDoc {
     pub options: FitOptions,
     pub inputs: Vec<PackedPose>,
     pub targets: Vec<[f64; OUTPUTS]>,
+    /// The sparse predictor ([`super::sparse`]); absent in model files written before it
+    /// existed and in models fitted without one, which predict with the exact GP.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sparse: Option<SparseGpDoc>,
 }
 
 /// One condition's six GPs, ready to predict.
@@ -70,6 +76,9 @@ pub struct ConditionGpDoc {
 /// likelihood of the stored model (all `points_used` inputs) at the fitted hyperparameters,
 /// `jitter` the absolute jitter each output's Gram matrix needed, `dt` the condition's median
 /// sample period in seconds (the rollout step).
+///
+/// With a sparse predictor ([`ConditionGp::sparse`]) every prediction comes from it and the
+/// exact GP's `n x n` factors are not kept (only its inputs and targets, for the file).
 #[derive(Serialize, Deserialize, Debug)]
 #[serde(try_from = "ConditionGpDoc", into = "ConditionGpDoc")]
 pub struct ConditionGp {
@@ -88,6 +97,7 @@ pub struct ConditionGp {
     inputs: Vec<PackedPose>,
     targets: Vec<[f64; OUTPUTS]>,
     derived: Derived,
+    sparse: Option<SparseGp>,
     clipped: AtomicU64,
 }
 
@@ -120,6 +130,7 @@ impl Clone for ConditionGp {
             inputs: self.inputs.clone(),
             targets: self.targets.clone(),
             derived: self.derived.clone(),
+            sparse: self.sparse.clone(),
             clipped: AtomicU64::new(self.clipped.load(Ordering::Relaxed)),
         }
     }
@@ -141,6 +152,7 @@ impl From<ConditionGp> for ConditionGpDoc {
             options: gp.options,
             inputs: gp.inputs,
             targets: gp.targets,
+            sparse: gp.sparse.map(SparseGp::into_doc),
         }
     }
 }
@@ -187,6 +199,11 @@ impl TryFrom<ConditionGpDoc> for ConditionGp {
         if !finite {
             return Err(invalid("non-finite or non-positive numbers".into()));
         }
+        if let Some(sparse_doc) = doc.sparse.clone() {
+            let sparse = SparseGp::from_doc(&doc.label, doc.kernel, &doc.hyper, sparse_doc)?;
+            let jitter = doc.jitter;
+            return Ok(Self::from_factors(doc, jitter, Vec::new()).with_sparse(sparse));
+        }
         let feats = PairFeatures::new(kernel, &doc.inputs);
         let n = doc.inputs.len();
         let mut jitter = doc.jitter;
@@ -223,7 +240,8 @@ impl TryFrom<ConditionGpDoc> for ConditionGp {
 
 impl ConditionGp {
     /// Assembles a model from its description and already computed factors `L_o` (lower
-    /// triangles read) of `K_o + (sigma_n,o^2 + jitter_o) I`.
+    /// triangles read) of `K_o + (sigma_n,o^2 + jitter_o) I` (none when a sparse predictor
+    /// follows, [`ConditionGp::with_sparse`]).
     pub(crate) fn from_factors(
         doc: ConditionGpDoc,
         jitter: [f64; OUTPUTS],
@@ -234,6 +252,10 @@ impl ConditionGp {
         let mut alpha_sf2: [Vec<f64>; OUTPUTS] = std::array::from_fn(|_| vec![0.0; n]);
         let mut rates = [(0.0, 0.0); OUTPUTS];
         let mut sf2 = [0.0; OUTPUTS];
+        let exact = !factors.is_empty();
+        if factors.is_empty() {
+            alpha_sf2 = Default::default();
+        }
         let mut a = Mat::<f64>::zeros(n, 1);
         for (o, l) in factors.iter_mut().enumerate() {
             super::cholesky::zero_upper(l);
@@ -246,7 +268,11 @@ impl ConditionGp {
                 *value = sf2[o] * a[(i, 0)];
             }
         }
-        let soa = std::array::from_fn(|c| doc.inputs.iter().map(|x| x[c]).collect());
+        let soa = if exact {
+            std::array::from_fn(|c| doc.inputs.iter().map(|x| x[c]).collect())
+        } else {
+            Default::default()
+        };
         Self {
             label: doc.label,
             kernel: doc.kernel,
@@ -268,8 +294,44 @@ impl ConditionGp {
                 sf2,
                 factors,
             },
+            sparse: None,
             clipped: AtomicU64::new(0),
         }
+    }
+
+    /// This model predicting with `sparse` from now on; the exact factors are dropped.
+    pub fn with_sparse(mut self, sparse: SparseGp) -> Self {
+        self.derived = Derived {
+            soa: Default::default(),
+            alpha_sf2: Default::default(),
+            rates: self.derived.rates,
+            sf2: self.derived.sf2,
+            factors: Vec::new(),
+        };
+        self.sparse = Some(sparse);
+        self
+    }
+
+    /// The sparse predictor every prediction comes from, when the model has one.
+    pub fn sparse(&self) -> Option<&SparseGp> {
+        self.sparse.as_ref()
+    }
+
+    /// Bytes of the buffers this condition's GP keeps for prediction and for its file
+    /// (inputs, targets, factors, weights; not the struct's few scalars and strings).
+    pub fn resident_bytes(&self) -> usize {
+        let f = std::mem::size_of::<f64>();
+        let d = &self.derived;
+        let stored = self.inputs.len() * (7 + OUTPUTS) * f;
+        let soa: usize = d.soa.iter().map(Vec::len).sum::<usize>() * f;
+        let alpha: usize = d.alpha_sf2.iter().map(Vec::len).sum::<usize>() * f;
+        let factors: usize = d.factors.iter().map(|l| l.nrows() * l.ncols() * f).sum();
+        std::mem::size_of::<Self>()
+            + stored
+            + soa
+            + alpha
+            + factors
+            + self.sparse.as_ref().map_or(0, SparseGp::resident_bytes)
     }
 
     /// The training inputs the model conditions on.
@@ -289,51 +351,20 @@ impl ConditionGp {
 
     /// Buffers for [`ConditionGp::predict_into`] and [`ConditionGp::predict_mean_into`].
     pub fn scratch(&self) -> PredictScratch {
+        if let Some(s) = &self.sparse {
+            return PredictScratch {
+                u: Vec::new(),
+                v: Vec::new(),
+                kstar: Mat::zeros(0, OUTPUTS),
+                sparse: Some(s.scratch()),
+            };
+        }
         let n = self.inputs.len();
         PredictScratch {
             u: vec![0.0; n],
             v: vec![0.0; n],
             kstar: Mat::zeros(n, OUTPUTS),
-        }
-    }
-
-    /// Features `(u_i, v_i)` of `(x, x_i)` for every training point, into the scratch (one
-    /// straight loop per kernel, so the match is outside the hot loop).
-    #[inline]
-    fn features_into(&self, x: &PackedPose, u: &mut [f64], v: &mut [f64]) {
-        let [qw, qx, qy, qz, px, py, pz] = &self.derived.soa;
-        let xq = [x[0], x[1], x[2], x[3]];
-        let n = qw.len();
-        // Equal lengths up front, so the loops below carry no bounds checks and vectorise.
-        let (qw, qx, qy, qz) = (&qw[..n], &qx[..n], &qy[..n], &qz[..n]);
-        let (px, py, pz) = (&px[..n], &py[..n], &pz[..n]);
-        let (u, v) = (&mut u[..n], &mut v[..n]);
-        let dp2 = |i: usize| {
-            let (dx, dy, dz) = (px[i] - x[4], py[i] - x[5], pz[i] - x[6]);
-            dx * dx + dy * dy + dz * dz
-        };
-        match self.kernel {
-            KernelKind::Chordal => {
-                for i in 0..n {
-                    let c = qw[i] * xq[0] + qx[i] * xq[1] + qy[i] * xq[2] + qz[i] * xq[3];
-                    u[i] = (1.0 - c * c).max(0.0);
-                    v[i] = dp2(i);
-                }
-            }
-            KernelKind::Product => {
-                for i in 0..n {
-                    let a = fastmath::d_arc([qw[i], qx[i], qy[i], qz[i]], xq);
-                    u[i] = a * a;
-                    v[i] = dp2(i);
-                }
-            }
-            KernelKind::Paper | KernelKind::Auto => {
-                for i in 0..n {
-                    let d = fastmath::d_arc([qw[i], qx[i], qy[i], qz[i]], xq) + dp2(i).sqrt();
-                    u[i] = d * d;
-                    v[i] = 0.0;
-                }
-            }
+            sparse: None,
         }
     }
 
@@ -344,33 +375,39 @@ impl ConditionGp {
         scratch: &mut PredictScratch,
         mean: &mut [f64; OUTPUTS],
     ) {
-        self.features_into(x, &mut scratch.u, &mut scratch.v);
+        if let Some(sparse) = &self.sparse {
+            // A scratch of another model allocates its buffers once here.
+            let s = scratch.sparse.get_or_insert_with(|| sparse.scratch());
+            sparse.predict_mean_into(x, s, mean);
+            return;
+        }
+        features_into(
+            self.kernel,
+            &self.derived.soa,
+            x,
+            &mut scratch.u,
+            &mut scratch.v,
+        );
         for ((m, &(cu, cv)), alpha) in mean
             .iter_mut()
             .zip(&self.derived.rates)
             .zip(&self.derived.alpha_sf2)
         {
-            let mut acc = [0.0; 4];
-            let chunks = alpha
-                .chunks_exact(4)
-                .zip(scratch.u.chunks_exact(4))
-                .zip(scratch.v.chunks_exact(4));
-            for ((a, u), v) in chunks {
-                for l in 0..4 {
-                    acc[l] += a[l] * fastmath::exp(-(cu * u[l] + cv * v[l]));
-                }
-            }
-            let tail = alpha.len() / 4 * 4;
-            let mut sum = (acc[0] + acc[1]) + (acc[2] + acc[3]);
-            for i in tail..alpha.len() {
-                sum += alpha[i] * fastmath::exp(-(cu * scratch.u[i] + cv * scratch.v[i]));
-            }
-            *m = sum;
+            *m = weighted_exp_sum(alpha, cu, cv, &scratch.u, &scratch.v);
         }
     }
 
     /// Mean and latent variance into `out`. Allocates nothing.
     pub fn predict_into(&self, x: &PackedPose, scratch: &mut PredictScratch, out: &mut Prediction) {
+        if let Some(sparse) = &self.sparse {
+            let s = scratch.sparse.get_or_insert_with(|| sparse.scratch());
+            let clipped = sparse.predict_into(x, s, out);
+            if clipped > 0 {
+                self.clipped
+                    .fetch_add(u64::from(clipped), Ordering::Relaxed);
+            }
+            return;
+        }
         self.predict_mean_into(x, scratch, &mut out.mean);
         let rates = &self.derived.rates;
         let sf2 = &self.derived.sf2;
@@ -433,4 +470,74 @@ impl ConditionGp {
             sigma_n: gm(|h| h.sigma_n),
         }
     }
+}
+
+/// Features `(u_i, v_i)` of `(x, x_i)` for every point `x_i` of `soa` (structure of arrays
+/// `qw, qx, qy, qz, px, py, pz`), into `u` and `v` (one straight loop per kernel, so the match
+/// is outside the hot loop). Shared by the exact and the sparse predictor.
+#[inline]
+pub(super) fn features_into(
+    kernel: KernelKind,
+    soa: &[Vec<f64>; 7],
+    x: &PackedPose,
+    u: &mut [f64],
+    v: &mut [f64],
+) {
+    let [qw, qx, qy, qz, px, py, pz] = soa;
+    let xq = [x[0], x[1], x[2], x[3]];
+    let n = qw.len();
+    // Equal lengths up front, so the loops below carry no bounds checks and vectorise.
+    let (qw, qx, qy, qz) = (&qw[..n], &qx[..n], &qy[..n], &qz[..n]);
+    let (px, py, pz) = (&px[..n], &py[..n], &pz[..n]);
+    let (u, v) = (&mut u[..n], &mut v[..n]);
+    let dp2 = |i: usize| {
+        let (dx, dy, dz) = (px[i] - x[4], py[i] - x[5], pz[i] - x[6]);
+        dx * dx + dy * dy + dz * dz
+    };
+    match kernel {
+        KernelKind::Chordal => {
+            for i in 0..n {
+                let c = qw[i] * xq[0] + qx[i] * xq[1] + qy[i] * xq[2] + qz[i] * xq[3];
+                u[i] = (1.0 - c * c).max(0.0);
+                v[i] = dp2(i);
+            }
+        }
+        KernelKind::Product => {
+            for i in 0..n {
+                let a = fastmath::d_arc([qw[i], qx[i], qy[i], qz[i]], xq);
+                u[i] = a * a;
+                v[i] = dp2(i);
+            }
+        }
+        KernelKind::Paper | KernelKind::Auto => {
+            for i in 0..n {
+                let d = fastmath::d_arc([qw[i], qx[i], qy[i], qz[i]], xq) + dp2(i).sqrt();
+                u[i] = d * d;
+                v[i] = 0.0;
+            }
+        }
+    }
+}
+
+/// `sum_i a_i exp(-(c_u u_i + c_v v_i))` over `a.len()` terms, four accumulators wide.
+#[inline]
+pub(super) fn weighted_exp_sum(a: &[f64], cu: f64, cv: f64, u: &[f64], v: &[f64]) -> f64 {
+    let n = a.len();
+    let (u, v) = (&u[..n], &v[..n]);
+    let mut acc = [0.0; 4];
+    let chunks = a
+        .chunks_exact(4)
+        .zip(u.chunks_exact(4))
+        .zip(v.chunks_exact(4));
+    for ((a, u), v) in chunks {
+        for l in 0..4 {
+            acc[l] += a[l] * fastmath::exp(-(cu * u[l] + cv * v[l]));
+        }
+    }
+    let tail = n / 4 * 4;
+    let mut sum = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for i in tail..n {
+        sum += a[i] * fastmath::exp(-(cu * u[i] + cv * v[i]));
+    }
+    sum
 }

@@ -112,6 +112,7 @@ fn fixture_gp(f: &Fixture) -> ConditionGp {
         options: FitOptions::default(),
         inputs: data.inputs,
         targets: data.targets,
+        sparse: None,
     };
     ConditionGp::try_from(doc).unwrap()
 }
