@@ -729,7 +729,7 @@ mod tests {
         for x in queries(&gp) {
             sparse.predict_into(&x, &mut scratch, &mut p);
             sparse.predict_mean_into(&x, &mut scratch, &mut mean);
-            assert_eq!(p.mean, mean);
+            assert_eq!(p.mean.map(f64::to_bits), mean.map(f64::to_bits));
         }
         assert_eq!(before, ptrs(&scratch));
     }
