@@ -518,8 +518,20 @@ paths:
         set; its condition labels must be the model's) through the classifier, sample by
         sample, and reports the SPEC 7 metrics: accuracy, nomination point, accuracy at observed
         fractions, one-step velocity error and final-pose error after nomination. Query
-        parameters override the model's decision parameters for this evaluation.
+        parameters override the model's decision parameters for this evaluation;
+        `baselines=true` adds the DTW-1NN baseline measured on the same test trajectories
+        against the model's training trajectories (`baselines` in the report).
       parameters:
+        - name: baselines
+          in: query
+          required: false
+          description: >
+            Also run DTW-1NN on the observed prefix (open-end DTW, `d_mag` over positions and
+            orientations, against every training trajectory of the model) and report its
+            accuracy at the same observed fractions.
+          schema:
+            type: boolean
+            default: false
         - $ref: '#/components/parameters/Warmup'
         - $ref: '#/components/parameters/ThetaElim'
         - $ref: '#/components/parameters/RhoElim'
@@ -2090,6 +2102,41 @@ components:
             $ref: '#/components/schemas/ConditionMetrics'
         settings:
           $ref: '#/components/schemas/Settings'
+        baselines:
+          $ref: '#/components/schemas/Baselines'
+    Baselines:
+      type: object
+      description: >
+        Baselines measured on the same test trajectories in the same run (only with
+        `baselines=true`). `dtw_1nn`: the label of the training trajectory with the smallest
+        open-end DTW cost of the observed prefix (`d_mag` local distance).
+      required: [dtw_1nn]
+      additionalProperties: false
+      properties:
+        dtw_1nn:
+          type: object
+          required: [n_test, accuracy_at]
+          additionalProperties: false
+          properties:
+            n_test:
+              type: integer
+              minimum: 0
+            accuracy_at:
+              type: object
+              description: Accuracy after observing the first `ceil(f T)` samples, by fraction `f`.
+              required: ['0.2', '0.4', '0.6', '0.8', '1.0']
+              additionalProperties: false
+              properties:
+                '0.2':
+                  type: number
+                '0.4':
+                  type: number
+                '0.6':
+                  type: number
+                '0.8':
+                  type: number
+                '1.0':
+                  type: number
     Timing:
       type: object
       description: Per-sample classification time, microseconds.
@@ -2144,6 +2191,13 @@ components:
         max_points:
           type: [integer, 'null']
           minimum: 0
+        split:
+          type: string
+          enum: [folds, ordered]
+          description: Held-out evaluation of a training set only (never set by this endpoint).
+        train_fraction:
+          type: number
+          description: Time-ordered split only (never set by this endpoint).
         folds:
           type: integer
           minimum: 0

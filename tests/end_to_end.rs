@@ -25,7 +25,7 @@ fn paper_like_handovers_are_named_correctly_before_half_way_and_their_end_is_pre
     let calibration = model.calibration.as_ref().expect("calibrated by default");
     assert!(calibration.loo_accuracy >= 0.99, "{calibration:?}");
 
-    let report = evaluate(&model, &test, model.options.decision).expect("evaluates");
+    let report = evaluate(&model, &test, model.options.decision, false).expect("evaluates");
     eprintln!("{}", serde_json::to_string_pretty(&report).unwrap());
     assert_eq!(report.n_test, 40);
     assert_eq!(

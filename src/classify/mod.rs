@@ -438,7 +438,7 @@ impl Classifier {
 /// One column of open-end DTW (Sakoe & Chiba 1978, with a free end): `D[k] = d_k +
 /// min(D'[k], D'[k-1], D[k-1])` where `D'` is the previous sample's column, in place. Returns the
 /// closest pose (first minimum, as brute force) and `min_k D[k]`.
-fn dtw_step(
+pub(crate) fn dtw_step(
     column: &mut [f64],
     poses: &[PackedPose],
     pose: &PackedPose,

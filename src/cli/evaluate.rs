@@ -7,13 +7,15 @@ use std::path::PathBuf;
 use super::CliError;
 use super::model_args::ModelArgs;
 use crate::dataset::{TrainingSet, load_training_set};
+use crate::evaluate::folds::{DEFAULT_TRAIN_FRACTION, Split};
 use crate::evaluate::report::{Report, cross_validate, evaluate, test_indices};
 use crate::model::Model;
 
 /// Options of `handover evaluate`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Training set (JSON or CSV). Without --test: cross-validated with --folds.
+    /// Training set (JSON or CSV). Without --test: split by --split and evaluated on the
+    /// held-out part.
     #[arg(long, value_name = "FILE", required_unless_present = "model")]
     pub train: Option<PathBuf>,
     /// Labelled test set; every label must be a condition of the model.
@@ -22,12 +24,26 @@ pub struct Args {
     /// Evaluate this fitted model instead of fitting one on --train.
     #[arg(long, value_name = "MODEL.json", requires = "test")]
     pub model: Option<PathBuf>,
-    /// Folds of the cross-validation by trajectory (stratified by condition) when no --test.
+    /// How --train is split when there is no --test: `folds` (seeded k-fold cross-validation
+    /// by trajectory, stratified by condition) or `ordered` (per condition the first
+    /// --train-fraction of the trajectories in id order train, the rest test: later
+    /// recordings, the split that looks like unseen data).
+    #[arg(long, value_enum, default_value_t = SplitArg::Folds, value_name = "HOW")]
+    pub split: SplitArg,
+    /// Folds of `--split folds`.
     #[arg(long, default_value_t = 5, value_name = "K")]
     pub folds: usize,
     /// Seed of the fold assignment.
     #[arg(long, default_value_t = 7, value_name = "N")]
     pub seed: u64,
+    /// Training share of each condition under `--split ordered` (rounded, at least one
+    /// trajectory trains and one tests).
+    #[arg(long, default_value_t = DEFAULT_TRAIN_FRACTION, value_name = "F")]
+    pub train_fraction: f64,
+    /// Also run the DTW-1NN baseline (open-end DTW of the observed prefix, d_mag over
+    /// positions and orientations) on the same split.
+    #[arg(long)]
+    pub baselines: bool,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -58,7 +74,7 @@ impl Args {
                     .options
                     .decision
                     .with(&self.model_args.decision.overrides())?;
-                evaluate(&model, &load(test)?, params)?
+                evaluate(&model, &load(test)?, params, self.baselines)?
             }
             (None, Some(train), Some(test)) => {
                 let train = load(train)?;
@@ -74,13 +90,34 @@ impl Args {
                     &super::output::fit_progress(&bar),
                 )?;
                 bar.finish_and_clear();
-                evaluate(&model, &test, model.options.decision)?
+                evaluate(&model, &test, model.options.decision, self.baselines)?
             }
             (None, Some(train), None) => {
+                let how = match self.split {
+                    SplitArg::Folds => Split::Folds {
+                        folds: self.folds,
+                        seed: self.seed,
+                    },
+                    SplitArg::Ordered => {
+                        if !(self.train_fraction > 0.0 && self.train_fraction < 1.0) {
+                            return Err(CliError::Usage(format!(
+                                "--train-fraction {} must be in (0, 1)",
+                                self.train_fraction
+                            )));
+                        }
+                        Split::Ordered {
+                            train_fraction: self.train_fraction,
+                        }
+                    }
+                };
                 let set = load(train)?;
-                let bar = super::output::progress_bar(self.folds as u64, "cross-validating");
-                let report = cross_validate(&set, &options, self.folds, self.seed, &|fold, _| {
-                    bar.set_position(fold as u64);
+                let parts = match how {
+                    Split::Folds { folds, .. } => folds,
+                    Split::Ordered { .. } => 1,
+                };
+                let bar = super::output::progress_bar(parts as u64, "evaluating held-out parts");
+                let report = cross_validate(&set, &options, how, self.baselines, &|part, _| {
+                    bar.set_position(part as u64);
                 })?;
                 bar.finish_and_clear();
                 report
@@ -107,6 +144,12 @@ impl Args {
     }
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SplitArg {
+    Folds,
+    Ordered,
+}
+
 /// The report as a readable table.
 pub fn table(r: &Report) -> String {
     use std::fmt::Write as _;
@@ -120,10 +163,14 @@ pub fn table(r: &Report) -> String {
         s_.similarity.name(),
         s_.kernel.join(","),
         s_.calibrated,
-        s_.folds.map_or(String::new(), |k| format!(
-            "  {k}-fold cross-validation (seed {})",
-            s_.seed.unwrap_or(0)
-        ))
+        match (s_.folds, s_.train_fraction) {
+            (Some(k), _) => format!(
+                "  {k}-fold cross-validation (seed {})",
+                s_.seed.unwrap_or(0)
+            ),
+            (None, Some(f)) => format!("  time-ordered split, first {:.0} % train", 100.0 * f),
+            (None, None) => String::new(),
+        }
     );
     let t = &s_.thresholds;
     let _ = writeln!(
@@ -145,6 +192,13 @@ pub fn table(r: &Report) -> String {
         let _ = write!(s, "  {f}: {a:.3}");
     }
     let _ = writeln!(s);
+    if let Some(b) = &r.baselines {
+        let _ = write!(s, "DTW-1NN baseline, same split:");
+        for (f, a) in &b.dtw_1nn.accuracy_at {
+            let _ = write!(s, "  {f}: {a:.3}");
+        }
+        let _ = writeln!(s);
+    }
     let _ = writeln!(
         s,
         "velocity RMSE (d_mag) {}  final position error {} m  final rotation error {} deg  (training spread {:.3} m, {:.1} deg)",

@@ -20,6 +20,7 @@
 
 mod csv_form;
 mod load;
+mod order;
 pub mod synth;
 mod validate;
 
@@ -30,6 +31,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::Pose;
 
+pub use order::{id_order, natural_cmp};
 pub use csv_form::{CSV_HEADER, CsvDoc, parse_csv, write_csv};
 pub use load::{
     Format, LoadError, json_pointer, load_training_set, load_training_set_with, parse_json,

@@ -7,6 +7,7 @@
 //!   nominated condition if one was nominated by then, else the argmax of the integral of `p_n`
 //!   over the samples seen (eq. 13 over `[0, f]`).
 
+pub mod baseline;
 pub mod calibrate;
 pub mod folds;
 pub mod report;

@@ -14,7 +14,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::folds::split;
+use super::baseline::{Baselines, Labelled, dtw_1nn, metrics as baseline_metrics};
+use super::folds::{Split, split};
 use super::{
     ConditionMetrics, FRACTIONS, ReplayOutcome, Timing, classification_metrics, replay, timing,
 };
@@ -37,6 +38,12 @@ pub struct Settings {
     /// Whether the thresholds were chosen by leave-one-out calibration.
     pub calibrated: bool,
     pub max_points: Option<usize>,
+    /// Held-out evaluation of a training set only: how it was split (`"folds"` or
+    /// `"ordered"`), then the number of folds and their seed, or the training fraction.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub split: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub train_fraction: Option<f64>,
     /// Cross-validation only: number of folds, seed, and each fold model's thresholds.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub folds: Option<usize>,
@@ -81,6 +88,10 @@ pub struct Report {
     pub classify_us_per_sample: Timing,
     pub per_condition: Vec<ConditionMetrics>,
     pub settings: Settings,
+    /// Baselines on the same test trajectories against the same training trajectories
+    /// (`--baselines`, `?baselines=true`); absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub baselines: Option<Baselines>,
 }
 
 /// A test set that cannot be evaluated against a model.
@@ -100,6 +111,10 @@ pub enum EvaluateError {
         "cross-validation needs 2 to {max} folds (the smallest condition has {max} trajectories), got {folds}"
     )]
     Folds { folds: usize, max: usize },
+    #[error(
+        "a time-ordered split needs 2 trajectories in every condition (the smallest has {max})"
+    )]
+    Ordered { max: usize },
     #[error("fold {fold}: {source}")]
     Fit {
         fold: usize,
@@ -148,9 +163,19 @@ pub struct Accumulator {
     fit_seconds: Vec<f64>,
     thresholds: Vec<DecisionParams>,
     first: Option<(Vec<String>, Similarity, bool, Option<usize>)>,
+    /// DTW-1NN hits per test trajectory, when baselines are asked for.
+    baseline_hits: Option<Vec<[bool; 5]>>,
 }
 
 impl Accumulator {
+    /// An empty accumulator; `baselines` also runs DTW-1NN on every test set added.
+    pub fn new(baselines: bool) -> Self {
+        Self {
+            baseline_hits: baselines.then(Vec::new),
+            ..Self::default()
+        }
+    }
+
     /// Replays every trajectory of `test` through `model`'s classifier with `params`; records
     /// the one-step velocity error after nomination and the rollout's final-pose error.
     pub fn add(
@@ -178,6 +203,37 @@ impl Accumulator {
         // Outcomes are kept in the first model's label order.
         test_indices(&self.labels, test)?;
         let to_global = |i: usize| self.labels.iter().position(|l| *l == known[i]).unwrap_or(i);
+        if let Some(hits) = &mut self.baseline_hits {
+            let training: Vec<Labelled<'_>> = model
+                .conditions
+                .iter()
+                .enumerate()
+                .flat_map(|(n, c)| {
+                    c.trajectories.iter().map(move |poses| Labelled {
+                        truth: n,
+                        poses,
+                    })
+                })
+                .collect();
+            let packed: Vec<(usize, Vec<PackedPose>)> = test
+                .conditions
+                .iter()
+                .zip(&truths)
+                .flat_map(|(c, &truth)| {
+                    c.trajectories
+                        .iter()
+                        .map(move |t| (truth, t.poses.iter().map(Pose::packed).collect()))
+                })
+                .collect();
+            let labelled: Vec<Labelled<'_>> = packed
+                .iter()
+                .map(|(truth, poses)| Labelled {
+                    truth: *truth,
+                    poses,
+                })
+                .collect();
+            hits.extend(dtw_1nn(&training, &labelled));
+        }
         let mut rollout = Vec::new();
         for (c, &truth) in test.conditions.iter().zip(&truths) {
             for traj in &c.trajectories {
@@ -313,33 +369,41 @@ impl Accumulator {
                 thresholds: self.thresholds[0],
                 calibrated,
                 max_points,
+                split: None,
+                train_fraction: None,
                 folds: None,
                 seed: None,
                 fold_thresholds: Vec::new(),
             },
+            baselines: self.baseline_hits.map(|hits| Baselines {
+                dtw_1nn: baseline_metrics(&hits),
+            }),
         })
     }
 }
 
-/// Evaluates one fitted model on a labelled test set with decision parameters `params`.
+/// Evaluates one fitted model on a labelled test set with decision parameters `params`;
+/// `baselines` adds DTW-1NN against the model's training trajectories.
 pub fn evaluate(
     model: &Model,
     test: &TrainingSet,
     params: DecisionParams,
+    baselines: bool,
 ) -> Result<Report, EvaluateError> {
-    let mut acc = Accumulator::default();
+    let mut acc = Accumulator::new(baselines);
     acc.add(model, test, params)?;
     acc.report()
 }
 
-/// Seeded `folds`-fold cross-validation by trajectory, stratified by condition: fits a model
-/// with `options` on each training part (calibrating it if asked) and evaluates it on the
-/// held-out part with its own thresholds. `progress` gets `(fold, folds)` as each fold starts.
+/// Held-out evaluation of a training set: for each train / test pair of `how` ([`Split`]),
+/// fits a model with `options` on the training part (calibrating it if asked, on that part
+/// only) and evaluates it on the test part with its own thresholds. `progress` gets
+/// `(part, parts)` as each fit starts.
 pub fn cross_validate(
     set: &TrainingSet,
     options: &ModelOptions,
-    folds: usize,
-    seed: u64,
+    how: Split,
+    baselines: bool,
     progress: &dyn Fn(usize, usize),
 ) -> Result<Report, EvaluateError> {
     let max = set
@@ -348,21 +412,36 @@ pub fn cross_validate(
         .map(|c| c.trajectories.len())
         .min()
         .unwrap_or(0);
-    if folds < 2 || folds > max {
-        return Err(EvaluateError::Folds { folds, max });
-    }
-    let mut acc = Accumulator::default();
-    for fold in 0..folds {
-        progress(fold, folds);
-        let (train, test) = split(set, folds, fold, seed);
+    let parts = match how {
+        Split::Folds { folds, .. } if folds < 2 || folds > max => {
+            return Err(EvaluateError::Folds { folds, max });
+        }
+        Split::Folds { folds, .. } => folds,
+        Split::Ordered { .. } if max < 2 => return Err(EvaluateError::Ordered { max }),
+        Split::Ordered { .. } => 1,
+    };
+    let mut acc = Accumulator::new(baselines);
+    for part in 0..parts {
+        progress(part, parts);
+        let (train, test) = split(set, how, part);
         let model = Model::fit(&train, &set.name, options.clone(), &|_| {})
-            .map_err(|source| EvaluateError::Fit { fold, source })?;
+            .map_err(|source| EvaluateError::Fit { fold: part, source })?;
         acc.add(&model, &test, model.options.decision)?;
     }
     let thresholds = acc.thresholds.clone();
     let mut report = acc.report()?;
-    report.settings.folds = Some(folds);
-    report.settings.seed = Some(seed);
-    report.settings.fold_thresholds = thresholds;
+    let s = &mut report.settings;
+    match how {
+        Split::Folds { folds, seed } => {
+            s.split = Some("folds".into());
+            s.folds = Some(folds);
+            s.seed = Some(seed);
+        }
+        Split::Ordered { train_fraction } => {
+            s.split = Some("ordered".into());
+            s.train_fraction = Some(train_fraction);
+        }
+    }
+    s.fold_thresholds = thresholds;
     Ok(report)
 }

@@ -90,6 +90,25 @@ async fn upload_fit_evaluate_predict_export_import_delete() {
         report["accuracy"].as_f64().expect("accuracy") >= 5.0 / 6.0,
         "{report}"
     );
+    assert!(report.get("baselines").is_none(), "only when asked for");
+    // The same with the DTW-1NN baseline on the same trajectories.
+    let with_baseline = server
+        .post_json(
+            &format!("/v1/models/{id}/evaluate?baselines=true"),
+            &serde_json::to_value(&test).expect("doc"),
+        )
+        .await;
+    assert_eq!(with_baseline.status, 200, "{}", with_baseline.text());
+    let with_baseline = with_baseline.json();
+    let dtw = &with_baseline["baselines"]["dtw_1nn"];
+    assert_eq!(dtw["n_test"], 6);
+    for f in ["0.2", "0.4", "0.6", "0.8", "1.0"] {
+        let a = dtw["accuracy_at"][f].as_f64().expect("accuracy at f");
+        assert!((0.0..=1.0).contains(&a), "{dtw}");
+    }
+    // Whole trajectories of well-separated synthetic conditions: DTW-1NN gets them right.
+    assert_eq!(dtw["accuracy_at"]["1.0"], 1.0, "{dtw}");
+    assert_eq!(with_baseline["accuracy_at"], report["accuracy_at"]);
 
     // Predict from 70 % of a held-out trajectory of the second condition.
     let samples = &test.conditions[1].trajectories[0].samples;

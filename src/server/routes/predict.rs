@@ -17,16 +17,49 @@ use crate::evaluate::report::{EvaluateError, evaluate as evaluate_model};
 use crate::server::problem::{FieldError, Problem};
 use crate::server::session::{PredictionDoc, Session, StateDoc};
 
+/// Query of `POST /v1/models/{id}/evaluate`: `baselines` and the decision overrides.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluateQuery {
+    /// Also run DTW-1NN on the same test trajectories ([`crate::evaluate::baseline`]).
+    #[serde(default)]
+    pub baselines: bool,
+    pub warmup: Option<usize>,
+    pub theta_elim: Option<f64>,
+    pub rho_elim: Option<f64>,
+    pub theta_nom: Option<f64>,
+    pub rho_nom: Option<f64>,
+    pub window: Option<usize>,
+    pub sharpness: Option<f64>,
+}
+
+impl EvaluateQuery {
+    fn overrides(&self) -> DecisionOverrides {
+        DecisionOverrides {
+            warmup: self.warmup,
+            theta_elim: self.theta_elim,
+            rho_elim: self.rho_elim,
+            theta_nom: self.theta_nom,
+            rho_nom: self.rho_nom,
+            window: self.window,
+            sharpness: self.sharpness,
+        }
+    }
+}
+
 /// `POST /v1/models/{id}/evaluate`: the body is a labelled test set (JSON or CSV); query
-/// parameters override decision parameters (`?theta_nom=0.8`).
+/// parameters override decision parameters (`?theta_nom=0.8`) and ask for the baselines
+/// (`?baselines=true`).
 pub async fn evaluate(
     state: AppStateRef,
     Path(id): Path<String>,
-    query: Result<Query<DecisionOverrides>, QueryRejection>,
+    query: Result<Query<EvaluateQuery>, QueryRejection>,
     headers: HeaderMap,
     raw: Result<Bytes, BytesRejection>,
 ) -> Result<Response, Problem> {
-    let Query(overrides) = query.map_err(Problem::from)?;
+    let Query(query) = query.map_err(Problem::from)?;
+    let overrides = query.overrides();
+    let baselines = query.baselines;
     let ready = find_ready(&state, &id)?;
     let format = match require_media_type(&headers, &["application/json", "text/csv"])?.as_str() {
         "text/csv" => Format::Csv,
@@ -42,7 +75,7 @@ pub async fn evaluate(
     let limits = state.config.limits;
     let report = compute(&state, move || {
         let test = read_training_set(&bytes, format, &limits).map_err(Problem::from)?;
-        evaluate_model(&ready.model, &test, params).map_err(|e| match e {
+        evaluate_model(&ready.model, &test, params, baselines).map_err(|e| match e {
             EvaluateError::UnknownLabel { index, .. } => {
                 Problem::invalid_field(format!("/conditions/{index}/label"), e.to_string())
             }
