@@ -1470,8 +1470,18 @@ components:
         (inverse Mahalanobis distance, eq. 12), `nearest` (inverse distance to the closest
         training pose), `softmax` (`exp(-min d / temperature)`), `dtw` (open-end DTW cost per
         sample, `exp(-c / temperature)`), `kinematic` (nearest with the velocity over the last
-        `lag_s` seconds weighted by `weight_s`; the default, `weight_s` 1, `lag_s` 0.1).
+        `lag_s` seconds weighted by `weight_s`, 1 and 0.1 by default), `auto` (the default
+        of a fit: one of `kinematic`, `dtw`, `nearest`, `softmax` with their defaults, chosen by
+        the calibration's blocked cross-validation; `calibration.similarity` names the one
+        chosen and `calibration.similarities` holds every candidate's scores).
       oneOf:
+        - type: object
+          title: auto
+          required: [kind]
+          additionalProperties: false
+          properties:
+            kind:
+              const: auto
         - type: object
           title: paper
           required: [kind]
@@ -1670,7 +1680,7 @@ components:
     ModelOptions:
       type: object
       description: Everything that decides how a model is fitted and classifies (as emitted).
-      required: [fit, similarity, decision, calibrate]
+      required: [fit, similarity, decision, calibrate, target_precision]
       additionalProperties: false
       properties:
         fit:
@@ -1681,7 +1691,12 @@ components:
           $ref: '#/components/schemas/DecisionParams'
         calibrate:
           type: boolean
-          description: Decision parameters are chosen by leave-one-trajectory-out on the training set.
+          description: Decision parameters (and for `auto` the similarity) are chosen by blocked cross-validation on the training set.
+        target_precision:
+          type: number
+          exclusiveMinimum: 0
+          maximum: 1
+          description: Calibration picks the earliest setting whose Wilson lower bound of nomination precision reaches this.
     ModelOptionsInput:
       type: object
       description: Options of a fit; every field has a default, so `{}` is valid.
@@ -1700,7 +1715,19 @@ components:
         calibrate:
           type: boolean
           default: true
-          description: Choose the decision parameters by leave-one-trajectory-out on the training set.
+          description: >
+            Choose the decision parameters (and for `auto` the similarity) by blocked
+            cross-validation on the training set: each condition's trajectories in id order
+            are cut into 5 consecutive blocks, held out one block at a time.
+        target_precision:
+          type: number
+          exclusiveMinimum: 0
+          maximum: 1
+          default: 0.95
+          description: >
+            Calibration picks the earliest-nominating setting whose Wilson lower bound
+            (one-sided 95 %) of nomination precision, over the setting and its grid
+            neighbours, reaches this; when none does, the one with the highest bound.
 
     # ---------------------------------------------------------------- models
     CreateModel:
@@ -1896,28 +1923,65 @@ components:
           type: number
     Calibration:
       type: object
-      description: What calibration (leave one trajectory out) chose and how the choice scored.
+      description: >
+        What calibration chose and how the choice scored on held-out blocks of the training
+        set. Models fitted before blocked cross-validation carry `method: leave-one-out` and
+        only the fields they had.
       required:
         - params
-        - loo_accuracy
-        - loo_mean_nomination_fraction
-        - default_loo_accuracy
-        - default_loo_mean_nomination_fraction
+        - method
+        - cv_accuracy
+        - cv_mean_nomination_fraction
+        - default_cv_accuracy
+        - default_cv_mean_nomination_fraction
         - trajectories
         - candidates
       additionalProperties: false
       properties:
         params:
           $ref: '#/components/schemas/DecisionParams'
-        loo_accuracy:
+        similarity:
+          anyOf:
+            - $ref: '#/components/schemas/Similarity'
+            - type: 'null'
+          description: The similarity chosen (the one requested unless `auto`).
+        method:
+          type: string
+          enum: [leave-one-out, blocked-accuracy, blocked-bound, blocked-bound-plateau]
+          description: How trajectories were held out and the setting chosen.
+        target_precision:
+          type: [number, 'null']
+        target_met:
+          type: [boolean, 'null']
+          description: Whether the chosen setting's credited precision bound meets `target_precision`.
+        cv_accuracy:
           type: number
-        loo_mean_nomination_fraction:
+          description: Held-out accuracy with the chosen parameters.
+        cv_mean_nomination_fraction:
           type: number
-        default_loo_accuracy:
+        scores:
+          anyOf:
+            - $ref: '#/components/schemas/CalibrationScores'
+            - type: 'null'
+        default_cv_accuracy:
           type: number
-          description: Leave-one-out accuracy with the built-in defaults, for comparison.
-        default_loo_mean_nomination_fraction:
+          description: Held-out accuracy with the built-in defaults, for comparison.
+        default_cv_mean_nomination_fraction:
           type: number
+        similarities:
+          type: array
+          description: "`auto` only: each candidate similarity's best setting and its scores."
+          items:
+            type: object
+            required: [similarity, params, scores]
+            additionalProperties: false
+            properties:
+              similarity:
+                $ref: '#/components/schemas/Similarity'
+              params:
+                $ref: '#/components/schemas/DecisionParams'
+              scores:
+                $ref: '#/components/schemas/CalibrationScores'
         trajectories:
           type: integer
           minimum: 0
@@ -1925,7 +1989,30 @@ components:
         candidates:
           type: integer
           minimum: 0
-          description: Candidate parameter sets tried.
+          description: Candidate parameter sets tried per similarity.
+    CalibrationScores:
+      type: object
+      description: How one setting scored on the held-out trajectories of calibration.
+      required: [accuracy, accuracy_at, mean_nomination_fraction, nominated_fraction, nomination_precision, precision_lower_bound, revocations_per_trajectory]
+      additionalProperties: false
+      properties:
+        accuracy:
+          type: number
+        accuracy_at:
+          type: object
+          additionalProperties:
+            type: number
+        mean_nomination_fraction:
+          type: number
+        nominated_fraction:
+          type: number
+        nomination_precision:
+          type: number
+        precision_lower_bound:
+          type: number
+          description: Wilson lower bound (one-sided 95 %) of nomination precision credited to the setting (the lowest over it and its grid neighbours).
+        revocations_per_trajectory:
+          type: number
     ModelList:
       type: object
       required: [items]

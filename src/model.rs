@@ -6,9 +6,11 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::classify::calibrate::{
+    Calibration, DEFAULT_TARGET_PRECISION, Method as CalibrationMethod, calibrate,
+};
 use crate::classify::{Classifier, ConditionIndex, DecisionParams, Similarity, TrajectoryIndex};
 use crate::dataset::{Condition, TrainingSet};
-use crate::evaluate::calibrate::{Calibration, calibrate};
 use crate::final_pose::{DEFAULT_LAG_S, FinalPose, FinalPoseEstimator, Observed};
 use crate::geometry::{PackedPose, Pose, d_arc};
 use crate::gp::{ConditionGp, FitOptions, GpError, Hyperparameters, KernelKind, fit_conditions};
@@ -61,18 +63,27 @@ pub struct ModelOptions {
     pub similarity: Similarity,
     /// Decision defaults of the model's sessions (after calibration: the chosen ones).
     pub decision: DecisionParams,
-    /// Choose `decision` by leave-one-trajectory-out on the training set
-    /// ([`crate::evaluate::calibrate`]).
+    /// Choose `decision` (and for `auto` the similarity) by blocked cross-validation on the
+    /// training set ([`crate::classify::calibrate`]).
     pub calibrate: bool,
+    /// Calibration picks the earliest setting whose Wilson lower bound of nomination
+    /// precision reaches this.
+    pub target_precision: f64,
+    /// How calibration holds out and chooses; not part of the file or API (the default is the
+    /// measured best, the others are kept for measuring them: `--calibration-method`).
+    #[serde(skip)]
+    pub calibration_method: CalibrationMethod,
 }
 
 impl Default for ModelOptions {
     fn default() -> Self {
         Self {
             fit: FitOptions::default(),
-            similarity: Similarity::KINEMATIC_DEFAULT,
+            similarity: Similarity::Auto,
             decision: DecisionParams::default(),
             calibrate: true,
+            target_precision: DEFAULT_TARGET_PRECISION,
+            calibration_method: CalibrationMethod::default(),
         }
     }
 }
@@ -163,6 +174,12 @@ impl ModelOptions {
             }
             _ => {}
         }
+        if !(self.target_precision > 0.0 && self.target_precision <= 1.0) {
+            return bad(
+                "/target_precision",
+                format!("{} is not in (0, 1]", self.target_precision),
+            );
+        }
         self.decision.validate().map_err(|e| InvalidOption {
             pointer: format!("/decision/{}", e.field),
             message: format!("{} {}", e.value, e.reason),
@@ -242,12 +259,29 @@ impl Model {
         };
         if model.options.calibrate {
             let indexes = model.condition_indexes();
-            model.calibration =
-                calibrate(&indexes, model.options.similarity, model.options.decision);
+            let ids: Vec<Vec<String>> = model
+                .conditions
+                .iter()
+                .map(|c| c.trajectory_ids.clone())
+                .collect();
+            let o = &model.options;
+            model.calibration = calibrate(
+                &indexes,
+                &ids,
+                o.similarity,
+                o.decision,
+                o.calibration_method,
+                o.target_precision,
+            );
             if let Some(c) = &model.calibration {
                 model.options.decision = c.params;
+                if let Some(s) = c.similarity {
+                    model.options.similarity = s;
+                }
             }
         }
+        // A fitted model names the similarity it runs.
+        model.options.similarity = model.options.similarity.resolved();
         model.fit_seconds = start.elapsed().as_secs_f64();
         Ok(model)
     }

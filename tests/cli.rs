@@ -83,7 +83,12 @@ fn evaluate_prints_every_metric_of_the_report_as_one_json_object() {
     assert_eq!(per.len(), 3);
     assert_eq!(per[0]["label"], "b-r");
     assert_eq!(per[0]["n"], 2);
-    assert_eq!(report["settings"]["similarity"]["kind"], "kinematic");
+    // `auto` (the default) resolves to the similarity calibration chose.
+    let kind = report["settings"]["similarity"]["kind"].as_str().unwrap();
+    assert!(
+        ["kinematic", "dtw", "nearest", "softmax"].contains(&kind),
+        "{kind}"
+    );
     assert_eq!(report["settings"]["calibrated"], true);
     assert!(report["settings"]["thresholds"]["theta_nom"].is_number());
 }

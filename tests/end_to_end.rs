@@ -23,7 +23,7 @@ fn paper_like_handovers_are_named_correctly_before_half_way_and_their_end_is_pre
     let test = synthetic(12, 4);
     let model = Model::fit(&train, "e2e", ModelOptions::default(), &|_| {}).expect("fits");
     let calibration = model.calibration.as_ref().expect("calibrated by default");
-    assert!(calibration.loo_accuracy >= 0.99, "{calibration:?}");
+    assert!(calibration.cv_accuracy >= 0.99, "{calibration:?}");
 
     let report = evaluate(&model, &test, model.options.decision, false).expect("evaluates");
     eprintln!("{}", serde_json::to_string_pretty(&report).unwrap());

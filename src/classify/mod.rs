@@ -7,10 +7,12 @@
 //! `phi = mean_j(idx_j / (T_j - 1))` current for the prediction.
 //!
 //! [`Classifier`] is the immutable, shareable part (built once per model); [`Stream`] is the
-//! small per-stream state. [`Classifier::update`] allocates nothing once a stream has seen its
+//! small per-stream state. [`calibrate`] chooses a model's decision parameters and similarity
+//! from its training data. [`Classifier::update`] allocates nothing once a stream has seen its
 //! first sample (the eigen-clip path of the paper similarity on an indefinite Gram matrix
 //! excepted).
 
+pub mod calibrate;
 pub mod kinematics;
 pub mod rules;
 pub mod search;
@@ -76,7 +78,7 @@ pub struct Stream {
     probabilities: Vec<f64>,
     scores: Vec<f64>,
     /// `ln` of each active condition's score up to a common constant (no underflow), for
-    /// re-running the rules offline ([`crate::evaluate::calibrate`]).
+    /// re-running the rules offline ([`calibrate`]).
     log_scores: Vec<f64>,
     distances: Vec<f64>,
     closest_poses: Vec<PackedPose>,
@@ -162,6 +164,7 @@ impl Classifier {
         defaults: DecisionParams,
     ) -> Self {
         let mut conditions = conditions;
+        let similarity = similarity.resolved();
         if let Similarity::Kinematic { lag_s, .. } = similarity {
             for t in conditions.iter_mut().flat_map(|c| &mut c.trajectories) {
                 t.prepare_velocities(lag_s);
@@ -372,7 +375,9 @@ impl Classifier {
                     );
                     inverse(d_m)
                 }
-                Similarity::Nearest | Similarity::Kinematic { .. } => inverse(nearest),
+                Similarity::Nearest | Similarity::Kinematic { .. } | Similarity::Auto => {
+                    inverse(nearest)
+                }
                 // Shifted below by the smallest nearest distance so that exp cannot underflow.
                 Similarity::Softmax { .. } | Similarity::Dtw { .. } => nearest,
             };

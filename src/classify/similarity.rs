@@ -8,6 +8,9 @@
 //!   single closest training pose.
 //! - [`Similarity::Softmax`]: `p_n ~ exp(-min_j d_j / temperature)`, a softmax over the nearest
 //!   distances.
+//! - [`Similarity::Auto`]: one of `kinematic`, `dtw`, `nearest`, `softmax`, chosen per model
+//!   by blocked cross-validation ([`crate::classify::calibrate`]); a fitted model stores the
+//!   one chosen.
 //! - [`Similarity::Dtw`]: `p_n ~ exp(-c_n / temperature)` with `c_n` the smallest open-end
 //!   dynamic-time-warping cost per sample of the observed prefix against the condition's
 //!   training trajectories (streaming DTW-1NN; each stream keeps one cost column per training
@@ -43,10 +46,14 @@ pub enum Similarity {
         weight_s: f64,
         lag_s: f64,
     },
+    /// Chosen per model by calibration among [`crate::classify::calibrate::AUTO_CANDIDATES`];
+    /// a classifier given `auto` itself (a model fitted without calibration) uses the
+    /// kinematic default.
+    Auto,
 }
 
 impl Similarity {
-    /// The default similarity: best on held-out real and synthetic data (RESULTS.md).
+    /// The kinematic similarity with its default weight and lag.
     pub const KINEMATIC_DEFAULT: Similarity = Similarity::Kinematic {
         weight_s: 1.0,
         lag_s: 0.1,
@@ -59,6 +66,16 @@ impl Similarity {
             Similarity::Softmax { .. } => "softmax",
             Similarity::Dtw { .. } => "dtw",
             Similarity::Kinematic { .. } => "kinematic",
+            Similarity::Auto => "auto",
+        }
+    }
+
+    /// The similarity a classifier runs: `auto` unresolved by calibration is the kinematic
+    /// default.
+    pub fn resolved(self) -> Self {
+        match self {
+            Similarity::Auto => Self::KINEMATIC_DEFAULT,
+            s => s,
         }
     }
 }

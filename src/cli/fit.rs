@@ -56,12 +56,16 @@ impl Args {
             model.fit_seconds,
             match &model.calibration {
                 Some(c) => format!(
-                    "; calibrated on {} held-out trajectories: accuracy {:.3}, mean nomination {:.3} (defaults: {:.3}, {:.3})",
+                    "; similarity {}; calibrated on {} held-out trajectories: accuracy {:.3}, mean nomination {:.3}, precision bound {} (defaults: {:.3}, {:.3})",
+                    model.options.similarity.name(),
                     c.trajectories,
-                    c.loo_accuracy,
-                    c.loo_mean_nomination_fraction,
-                    c.default_loo_accuracy,
-                    c.default_loo_mean_nomination_fraction
+                    c.cv_accuracy,
+                    c.cv_mean_nomination_fraction,
+                    c.scores
+                        .as_ref()
+                        .map_or("-".into(), |s| format!("{:.3}", s.precision_lower_bound)),
+                    c.default_cv_accuracy,
+                    c.default_cv_mean_nomination_fraction
                 ),
                 None => String::new(),
             }

@@ -1,5 +1,6 @@
 //! Options shared by `fit` and `evaluate`: how a model is fitted and how it classifies.
 
+use crate::classify::calibrate::{DEFAULT_TARGET_PRECISION, Method as CalibrationMethod};
 use crate::classify::{DecisionOverrides, DecisionParams, InvalidParam, Similarity};
 use crate::gp::{FitOptions, KernelKind, Subsample};
 use crate::model::ModelOptions;
@@ -11,8 +12,9 @@ pub struct ModelArgs {
     /// matrices factor within the jitter rule, else product, else chordal).
     #[arg(long, value_enum, default_value_t = KernelArg::Auto, value_name = "K")]
     pub kernel: KernelArg,
-    /// Similarity that turns closest-pose distances into probabilities.
-    #[arg(long, value_enum, default_value_t = SimilarityArg::Kinematic, value_name = "S")]
+    /// Similarity that turns closest-pose distances into probabilities (auto: chosen among
+    /// kinematic, dtw, nearest and softmax by the calibration's cross-validation).
+    #[arg(long, value_enum, default_value_t = SimilarityArg::Auto, value_name = "S")]
     pub similarity: SimilarityArg,
     /// Temperature of the softmax and dtw similarities (in d_mag units).
     #[arg(long, default_value_t = 0.05, value_name = "T")]
@@ -44,6 +46,14 @@ pub struct ModelArgs {
     /// by leave-one-trajectory-out on the training set.
     #[arg(long)]
     pub no_calibrate: bool,
+    /// Calibration picks the earliest setting whose Wilson lower bound (one-sided 95 %) of
+    /// nomination precision reaches this; if none does, the one with the highest bound.
+    #[arg(long, default_value_t = DEFAULT_TARGET_PRECISION, value_name = "P")]
+    pub target_precision: f64,
+    /// How calibration holds out trajectories and chooses (for measuring the alternatives;
+    /// the default is the measured best).
+    #[arg(long, value_enum, default_value_t = MethodArg::BlockedBoundPlateau, hide = true)]
+    pub calibration_method: MethodArg,
     #[command(flatten)]
     pub decision: DecisionArgs,
 }
@@ -112,6 +122,16 @@ pub enum SimilarityArg {
     Dtw,
     /// 1 / min over trajectories of (closest-pose distance + weight x velocity difference).
     Kinematic,
+    /// kinematic, dtw, nearest or softmax, chosen per model by cross-validation.
+    Auto,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MethodArg {
+    LeaveOneOut,
+    BlockedAccuracy,
+    BlockedBound,
+    BlockedBoundPlateau,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -127,6 +147,8 @@ pub enum OptionsError {
     Decision(#[from] InvalidParam),
     #[error("--temperature {0}: must be finite and > 0")]
     Temperature(f64),
+    #[error("--target-precision {0}: must be in (0, 1]")]
+    TargetPrecision(f64),
     #[error("{0} {1}: must be finite and >= 0 (lag: > 0)")]
     Positive(&'static str, f64),
 }
@@ -180,13 +202,24 @@ impl ModelArgs {
                 weight_s: self.velocity_weight,
                 lag_s: self.velocity_lag,
             },
+            SimilarityArg::Auto => Similarity::Auto,
         };
+        if !(self.target_precision > 0.0 && self.target_precision <= 1.0) {
+            return Err(OptionsError::TargetPrecision(self.target_precision));
+        }
         let decision = DecisionParams::default().with(&self.decision.overrides())?;
         Ok(ModelOptions {
             fit,
             similarity,
             decision,
             calibrate: !self.no_calibrate,
+            target_precision: self.target_precision,
+            calibration_method: match self.calibration_method {
+                MethodArg::LeaveOneOut => CalibrationMethod::LeaveOneOut,
+                MethodArg::BlockedAccuracy => CalibrationMethod::BlockedAccuracy,
+                MethodArg::BlockedBound => CalibrationMethod::BlockedBound,
+                MethodArg::BlockedBoundPlateau => CalibrationMethod::BlockedBoundPlateau,
+            },
         })
     }
 }

@@ -31,12 +31,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::Pose;
 
-pub use order::{id_order, natural_cmp};
 pub use csv_form::{CSV_HEADER, CsvDoc, parse_csv, write_csv};
 pub use load::{
     Format, LoadError, json_pointer, load_training_set, load_training_set_with, parse_json,
     read_training_set,
 };
+pub use order::{id_order, natural_cmp};
 pub use validate::{
     DEFAULT_NAME, Limits, MIN_SAMPLES, MIN_TRAJECTORIES, QUATERNION_NORM_TOLERANCE, SampleIssue,
     ValidationErrors, ValidationIssue, check_sample,

@@ -8,7 +8,6 @@
 //!   over the samples seen (eq. 13 over `[0, f]`).
 
 pub mod baseline;
-pub mod calibrate;
 pub mod folds;
 pub mod report;
 
@@ -20,8 +19,8 @@ use serde::{Deserialize, Serialize};
 use crate::classify::{Classifier, Decision, DecisionParams};
 use crate::geometry::PackedPose;
 
-/// Observed fractions at which accuracy is reported.
-pub const FRACTIONS: [f64; 5] = [0.2, 0.4, 0.6, 0.8, 1.0];
+/// Observed fractions at which accuracy is reported (shared with calibration).
+pub use crate::classify::calibrate::FRACTIONS;
 
 /// What happened when one labelled trajectory was streamed.
 #[derive(Debug, Clone, PartialEq)]

@@ -209,10 +209,9 @@ impl Accumulator {
                 .iter()
                 .enumerate()
                 .flat_map(|(n, c)| {
-                    c.trajectories.iter().map(move |poses| Labelled {
-                        truth: n,
-                        poses,
-                    })
+                    c.trajectories
+                        .iter()
+                        .map(move |poses| Labelled { truth: n, poses })
                 })
                 .collect();
             let packed: Vec<(usize, Vec<PackedPose>)> = test

@@ -67,7 +67,7 @@ async fn upload_fit_evaluate_predict_export_import_delete() {
     }
     assert!(model["fit_seconds"].as_f64().expect("fit seconds") > 0.0);
     assert!(
-        model["calibration"]["loo_accuracy"].as_f64().is_some(),
+        model["calibration"]["cv_accuracy"].as_f64().is_some(),
         "{model}"
     );
     assert_eq!(

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use super::training_sets::check_name;
 use super::{AppStateRef, blocking, body, compute, json, parse_json, require_media_type};
 use crate::classify::DecisionParams;
-use crate::evaluate::calibrate::Calibration;
+use crate::classify::calibrate::Calibration;
 use crate::gp::{Hyperparameters, OUTPUTS};
 use crate::model::{Model, ModelError, ModelOptions, PoseSpread};
 use crate::server::fits::{FitJob, QueueFull};
