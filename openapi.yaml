@@ -539,6 +539,7 @@ paths:
         - $ref: '#/components/parameters/RhoNom'
         - $ref: '#/components/parameters/Window'
         - $ref: '#/components/parameters/Sharpness'
+        - $ref: '#/components/parameters/RevokeBelow'
       requestBody:
         required: true
         content:
@@ -659,6 +660,11 @@ paths:
           (probabilities of the active conditions, eq. 12; `step` counts accepted samples from 1);
         - `eliminated` / `nominated`, after the `probabilities` of the sample that caused them:
           `{"type": "nominated", "condition": "b-r", "rule": "window_nomination", "step": 131, "t": 0.546, "phase": 0.31}`;
+        - `revoked` (only with `revoke_below > 0`), when the nominated condition's probability
+          stayed below `revoke_below` for `window` samples:
+          `{"type": "revoked", "condition": "b-r", "rule": "revocation", "step": 170, "t": 0.708, "phase": 0.44}`.
+          The nomination and its prediction are void (a prediction still being computed is
+          dropped); the rules run again and may nominate again;
         - `prediction`, at nomination and then every `prediction_refresh_steps` samples (computed
           off the session loop, so it may arrive a few samples later; its `from_step` says which
           sample it starts from): the `Prediction` schema plus `"type": "prediction"`;
@@ -685,6 +691,7 @@ paths:
         - $ref: '#/components/parameters/RhoNom'
         - $ref: '#/components/parameters/Window'
         - $ref: '#/components/parameters/Sharpness'
+        - $ref: '#/components/parameters/RevokeBelow'
       responses:
         '401':
           $ref: '#/components/responses/Unauthorized'
@@ -940,6 +947,17 @@ components:
         type: integer
         minimum: 1
         maximum: 10000
+    RevokeBelow:
+      name: revoke_below
+      in: query
+      required: false
+      description: >
+        Revoke a nomination when the nominated condition's probability stays below this for
+        `window` samples (0: never, the paper's final nominations).
+      schema:
+        type: number
+        minimum: 0
+        exclusiveMaximum: 1
     Sharpness:
       name: sharpness
       in: query
@@ -1612,7 +1630,7 @@ components:
     DecisionParams:
       type: object
       description: Every parameter of the decision rules (paper section III-B, SPEC 6).
-      required: [warmup, theta_elim, rho_elim, theta_nom, rho_nom, window, sharpness]
+      required: [warmup, theta_elim, rho_elim, theta_nom, rho_nom, window, sharpness, revoke_below]
       additionalProperties: false
       properties:
         warmup:
@@ -1638,6 +1656,9 @@ components:
         sharpness:
           type: number
           description: Exponent applied to the similarity before normalising.
+        revoke_below:
+          type: number
+          description: Revocation threshold (0 never revokes, the paper's rule).
     DecisionOverrides:
       type: object
       description: >
@@ -1677,6 +1698,13 @@ components:
           exclusiveMinimum: 0
           maximum: 100
           description: Exponent `s` applied to the similarity before normalising (default 1, the paper's eq. 12).
+        revoke_below:
+          type: number
+          minimum: 0
+          exclusiveMaximum: 1
+          description: >
+            Revoke a nomination when the nominated condition's probability stays below this
+            for `window` samples (default 0: never, the paper's final nominations).
     ModelOptions:
       type: object
       description: Everything that decides how a model is fitted and classifies (as emitted).
@@ -2067,6 +2095,7 @@ components:
         - accuracy_at
         - nominated_fraction
         - nomination_precision
+        - revocations_per_trajectory
         - velocity_rmse_dmag
         - final_position_error_m
         - final_rotation_error_deg
@@ -2120,7 +2149,11 @@ components:
           type: number
           minimum: 0
           maximum: 1
-          description: Among nominated trajectories, the fraction nominated correctly (0 when none).
+          description: Among nominated trajectories, the fraction nominated correctly (0 when none); with revocation, the nomination in force at the end.
+        revocations_per_trajectory:
+          type: number
+          minimum: 0
+          description: Nominations revoked per test trajectory (0 with revocation off).
         velocity_rmse_dmag:
           type: [number, 'null']
           description: One-step velocity RMSE in `d_mag` after nomination.
@@ -2372,14 +2405,14 @@ components:
       properties:
         type:
           type: string
-          enum: [eliminated, nominated]
+          enum: [eliminated, nominated, revoked]
         condition:
           type: string
           description: Label of the condition.
         rule:
           type: string
           description: Which rule fired.
-          enum: [absolute_elimination, window_elimination, absolute_nomination, window_nomination, last_remaining]
+          enum: [absolute_elimination, window_elimination, absolute_nomination, window_nomination, last_remaining, revocation]
         step:
           type: integer
           minimum: 0

@@ -45,6 +45,13 @@
 //! ties to the higher precision bound, then the earlier nomination. Every similarity's scores
 //! are stored in the model's calibration.
 //!
+//! # Revocation
+//! The grid is searched with revocation off (the paper's final nominations). On the chosen
+//! setting `revoke_below` is then tried at each of [`REVOKE_BELOW`]; a value is kept when it
+//! raises the mean held-out accuracy over the observed fractions without pushing the precision
+//! bound below the one credited (or the target, if lower). So revocation is on for a model
+//! only where it measured better on its own held-out blocks.
+//!
 //! For `paper` the classifier kernel's hyperparameters come from the GP fitted on all
 //! trajectories (refitting per held-out block would cost a full fit each); the search and the
 //! similarity of the held-out trajectory never see it.
@@ -70,6 +77,9 @@ pub const BLOCKS: usize = 5;
 
 /// One-sided 95 % normal quantile of the Wilson bound.
 pub const WILSON_Z: f64 = 1.645;
+
+/// Revocation thresholds tried on the chosen setting (0, off, is the setting itself).
+pub const REVOKE_BELOW: [f64; 3] = [0.1, 0.3, 0.5];
 
 /// The similarities `auto` chooses among.
 pub const AUTO_CANDIDATES: [Similarity; 4] = [
@@ -274,9 +284,9 @@ pub fn simulate(recording: &Recording, n: usize, params: DecisionParams) -> Simu
     let mut decisions = Vec::new();
     let mut answers_at = [0; 5];
     let mut nomination = None;
-    let revocations = 0;
+    let mut revocations = 0;
     for step in 0..len {
-        if rules.nominated().is_none() {
+        if rules.tracking() {
             let row = &recording.log_scores[step * n..(step + 1) * n];
             sharpen(row, rules.active(), params.sharpness, &mut p);
             normalise(&mut p, rules.active());
@@ -286,6 +296,10 @@ pub fn simulate(recording: &Recording, n: usize, params: DecisionParams) -> Simu
                 match *d {
                     Decision::Nominated { condition, .. } => {
                         nomination = Some((condition, step + 1))
+                    }
+                    Decision::Revoked { .. } => {
+                        nomination = None;
+                        revocations += 1;
                     }
                     Decision::Eliminated { .. } => {}
                 }
@@ -375,9 +389,9 @@ pub struct Grid {
     lens: Vec<usize>,
 }
 
-/// Values per parameter: sharpness, warmup, window, theta_nom, rho_nom, theta_elim, rho_elim,
-/// revoke_below.
-fn grid_axes() -> (
+/// Values per parameter: sharpness, warmup, window, theta_nom, rho_nom, theta_elim, rho_elim;
+/// all with `revoke_below` 0 (revocation is tried on the chosen setting, [`REVOKE_BELOW`]).
+type Axes = (
     [f64; 5],
     [usize; 2],
     [usize; 3],
@@ -385,7 +399,9 @@ fn grid_axes() -> (
     [f64; 3],
     [f64; 3],
     [f64; 3],
-) {
+);
+
+fn grid_axes() -> Axes {
     (
         [1.0, 2.0, 4.0, 8.0, 16.0],
         [5, 15],
@@ -416,7 +432,7 @@ impl Grid {
                                         theta_elim,
                                         rho_elim,
                                         sharpness,
-                                        ..base
+                                        revoke_below: 0.0,
                                     });
                                 }
                             }
@@ -561,9 +577,26 @@ pub fn calibrate(
             .map(|&params| score(&recordings, n, params))
             .collect();
         let (best, credited) = choose(&grid, &scores, method, target_precision);
+        let mut params = grid.candidates[best];
         let mut chosen = scores[best].clone();
         chosen.precision_lower_bound = credited;
-        results.push((s, best, chosen, scores[0].clone(), recordings.len()));
+        // Revocation on the chosen setting: kept when it is more accurate over the observed
+        // fractions without a lower precision bound than the one credited (or the target).
+        let floor = credited.min(target_precision);
+        for revoke_below in REVOKE_BELOW {
+            let revoking = DecisionParams {
+                revoke_below,
+                ..grid.candidates[best]
+            };
+            let tried = score(&recordings, n, revoking);
+            if tried.precision_lower_bound >= floor - 1e-12
+                && tried.mean_accuracy_at() > chosen.mean_accuracy_at() + 1e-12
+            {
+                params = revoking;
+                chosen = tried;
+            }
+        }
+        results.push((s, params, chosen, scores[0].clone(), recordings.len()));
     }
     // The similarity whose choice is most accurate over the observed fractions.
     let mut pick = 0;
@@ -582,19 +615,19 @@ pub fn calibrate(
     let similarities = if matches!(similarity, Similarity::Auto) {
         results
             .iter()
-            .map(|(s, best, chosen, _, _)| SimilarityScores {
+            .map(|(s, params, chosen, _, _)| SimilarityScores {
                 similarity: *s,
-                params: grid.candidates[*best],
+                params: *params,
                 scores: chosen.clone(),
             })
             .collect()
     } else {
         Vec::new()
     };
-    let (s, best, chosen, defaults, trajectories) = results.swap_remove(pick);
+    let (s, params, chosen, defaults, trajectories) = results.swap_remove(pick);
     let bounded = matches!(method, Method::BlockedBound | Method::BlockedBoundPlateau);
     Some(Calibration {
-        params: grid.candidates[best],
+        params,
         similarity: Some(s),
         method,
         target_precision: bounded.then_some(target_precision),
@@ -673,6 +706,7 @@ mod tests {
                             Decision::Nominated { condition, .. } => {
                                 nominated = Some((condition, k + 1))
                             }
+                            Decision::Revoked { .. } => nominated = None,
                             Decision::Eliminated { .. } => {}
                         }
                     }
@@ -693,7 +727,13 @@ mod tests {
             rho_nom: 3.0,
             window: 10,
             sharpness: 4.0,
-            ..DecisionParams::default()
+            revoke_below: 0.0,
+        };
+        let revoking = DecisionParams {
+            revoke_below: 0.5,
+            theta_nom: 0.6,
+            rho_nom: 2.0,
+            ..sharp
         };
         let mut nominations = 0;
         for method in [Method::LeaveOneOut, Method::BlockedBoundPlateau] {
@@ -706,7 +746,7 @@ mod tests {
             ] {
                 let recordings = record(&all, &ids, similarity, method);
                 assert_eq!(recordings.len(), 16);
-                for params in [DecisionParams::default(), sharp] {
+                for params in [DecisionParams::default(), sharp, revoking] {
                     let mut i = 0;
                     for part in &held_out {
                         for ((n, _), (answer, nomination)) in
@@ -773,6 +813,7 @@ mod tests {
                 a.rho_nom != b.rho_nom,
                 a.theta_elim != b.theta_elim,
                 a.rho_elim != b.rho_elim,
+                a.revoke_below != b.revoke_below,
             ]
             .iter()
             .filter(|d| **d)

@@ -4,7 +4,8 @@
 //! training trajectory ([`search`]), a similarity over those distances ([`similarity`]), the
 //! probabilities `p_n(tau)` (eq. 12), and the four decision rules ([`rules`]). After
 //! nomination only the nominated condition is searched, to keep the phase estimate
-//! `phi = mean_j(idx_j / (T_j - 1))` current for the prediction.
+//! `phi = mean_j(idx_j / (T_j - 1))` current for the prediction, unless revocation is on
+//! (`revoke_below > 0`): then every active condition still is.
 //!
 //! [`Classifier`] is the immutable, shareable part (built once per model); [`Stream`] is the
 //! small per-stream state. [`calibrate`] chooses a model's decision parameters and similarity
@@ -275,7 +276,9 @@ impl Classifier {
         if let Similarity::Kinematic { lag_s, .. } = self.similarity {
             stream.velocity = stream.history.push(pose, t, lag_s);
         }
-        if let Some(n) = stream.rules.nominated() {
+        if let Some(n) = stream.rules.nominated()
+            && !stream.rules.tracking()
+        {
             self.search_condition(stream, n, pose);
             return;
         }
@@ -295,8 +298,7 @@ impl Classifier {
 
     fn search_condition(&self, stream: &mut Stream, n: usize, pose: &PackedPose) {
         let base = self.offsets[n];
-        let dtw =
-            matches!(self.similarity, Similarity::Dtw { .. }) && stream.rules.nominated().is_none();
+        let dtw = matches!(self.similarity, Similarity::Dtw { .. }) && stream.rules.tracking();
         for (j, traj) in self.conditions[n].trajectories.iter().enumerate() {
             if dtw {
                 let start = self.pose_offsets[base + j];
@@ -523,6 +525,8 @@ pub struct Event {
 pub enum EventKind {
     Eliminated,
     Nominated,
+    /// A nomination withdrawn by the revocation rule; the condition may be nominated again.
+    Revoked,
 }
 
 impl Classifier {
@@ -531,6 +535,7 @@ impl Classifier {
         let (kind, condition, rule) = match *d {
             Decision::Eliminated { condition, rule } => (EventKind::Eliminated, condition, rule),
             Decision::Nominated { condition, rule } => (EventKind::Nominated, condition, rule),
+            Decision::Revoked { condition, rule } => (EventKind::Revoked, condition, rule),
         };
         Event {
             kind,

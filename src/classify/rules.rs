@@ -7,6 +7,12 @@
 //! - absolute nomination: `max p_n >= theta_nom`;
 //! - window nomination (`step >= window`): `W_best >= rho_nom * W_second`.
 //!
+//! - revocation (an option, off when `revoke_below = 0`, the paper's final nominations):
+//!   after a nomination the probabilities keep being computed; when the nominated condition's
+//!   `p_n` stays below `revoke_below` for `window` consecutive samples the nomination is
+//!   revoked, and the rules above apply again from the next sample (the condition stays
+//!   active and may be nominated again).
+//!
 //! Order: eliminations first (the best condition is never eliminated), then renormalise over
 //! the remaining conditions, then nominations; one remaining condition is nominated. The
 //! window holds the renormalised probabilities, so an eliminated condition's `W` is frozen and
@@ -34,6 +40,9 @@ pub struct DecisionParams {
     /// `paper`, `d_M^-s`; for softmax, a temperature divided by `s`). 1 is the paper's eq. 12;
     /// larger values sharpen the probabilities of many similar conditions.
     pub sharpness: f64,
+    /// Revocation threshold: a nomination is revoked when the nominated condition's `p_n`
+    /// stays below this for `window` samples; 0 never revokes (the paper's rule).
+    pub revoke_below: f64,
 }
 
 impl Default for DecisionParams {
@@ -46,6 +55,7 @@ impl Default for DecisionParams {
             rho_nom: 3.0,
             window: 20,
             sharpness: 1.0,
+            revoke_below: 0.0,
         }
     }
 }
@@ -61,6 +71,7 @@ pub struct DecisionOverrides {
     pub rho_nom: Option<f64>,
     pub window: Option<usize>,
     pub sharpness: Option<f64>,
+    pub revoke_below: Option<f64>,
 }
 
 /// Why a parameter set is unusable.
@@ -83,6 +94,7 @@ impl DecisionParams {
             rho_nom: o.rho_nom.unwrap_or(self.rho_nom),
             window: o.window.unwrap_or(self.window),
             sharpness: o.sharpness.unwrap_or(self.sharpness),
+            revoke_below: o.revoke_below.unwrap_or(self.revoke_below),
         };
         p.validate()?;
         Ok(p)
@@ -112,6 +124,9 @@ impl DecisionParams {
         if !(self.sharpness.is_finite() && self.sharpness > 0.0 && self.sharpness <= 100.0) {
             return bad("sharpness", self.sharpness, "must be in (0, 100]");
         }
+        if !(0.0..1.0).contains(&self.revoke_below) {
+            return bad("revoke_below", self.revoke_below, "must be in [0, 1)");
+        }
         if self.window == 0 || self.window > MAX_WINDOW {
             return bad("window", self.window as f64, "must be in 1..=10000");
         }
@@ -131,6 +146,8 @@ pub enum Rule {
     AbsoluteNomination,
     WindowNomination,
     LastRemaining,
+    /// The nominated condition's probability stayed below `revoke_below` for a window.
+    Revocation,
 }
 
 /// A decision: a condition eliminated or nominated at a step.
@@ -138,6 +155,7 @@ pub enum Rule {
 pub enum Decision {
     Eliminated { condition: usize, rule: Rule },
     Nominated { condition: usize, rule: Rule },
+    Revoked { condition: usize, rule: Rule },
 }
 
 /// Rule state of one stream: the active set, the window ring and the running integral.
@@ -151,6 +169,8 @@ pub struct RuleState {
     integral: Vec<f64>,
     step: usize,
     nominated: Option<usize>,
+    /// Consecutive samples the nominated condition has been below `revoke_below`.
+    below: usize,
 }
 
 impl RuleState {
@@ -163,6 +183,7 @@ impl RuleState {
             integral: vec![0.0; n],
             step: 0,
             nominated: None,
+            below: 0,
         }
     }
 
@@ -176,6 +197,12 @@ impl RuleState {
 
     pub fn nominated(&self) -> Option<usize> {
         self.nominated
+    }
+
+    /// Whether the rules still need every active condition's probabilities: before a
+    /// nomination, or after one when it may be revoked.
+    pub fn tracking(&self) -> bool {
+        self.nominated.is_none() || self.params.revoke_below > 0.0
     }
 
     /// Samples seen so far.
@@ -206,13 +233,18 @@ impl RuleState {
         self.integral.iter_mut().for_each(|v| *v = 0.0);
         self.step = 0;
         self.nominated = None;
+        self.below = 0;
     }
 
     /// One sample. `p` holds the probabilities of the active conditions (inactive entries are
     /// ignored) and is renormalised in place after eliminations; decisions are pushed to `out`
-    /// in the order they happen. Does nothing once a condition is nominated.
+    /// in the order they happen. Once a condition is nominated only revocation is checked
+    /// (and nothing at all when it is off).
     pub fn update(&mut self, p: &mut [f64], out: &mut Vec<Decision>) {
-        if self.nominated.is_some() {
+        if let Some(nominated) = self.nominated {
+            if self.tracking() {
+                self.update_nominated(nominated, p, out);
+            }
             return;
         }
         let n = self.active.len();
@@ -275,9 +307,38 @@ impl RuleState {
         };
         if let Some(rule) = rule {
             self.nominated = Some(best);
+            self.below = 0;
             out.push(Decision::Nominated {
                 condition: best,
                 rule,
+            });
+        }
+    }
+
+    /// A sample after nomination with revocation on: the window and integral go on, and the
+    /// nomination is revoked after `window` samples in a row below `revoke_below`.
+    fn update_nominated(&mut self, nominated: usize, p: &mut [f64], out: &mut Vec<Decision>) {
+        self.step += 1;
+        for (i, v) in p.iter_mut().enumerate() {
+            if !self.active[i] {
+                *v = 0.0;
+            }
+        }
+        self.push_window(p);
+        for (acc, v) in self.integral.iter_mut().zip(p.iter()) {
+            *acc += v;
+        }
+        if p[nominated] < self.params.revoke_below {
+            self.below += 1;
+        } else {
+            self.below = 0;
+        }
+        if self.below >= self.params.window {
+            self.nominated = None;
+            self.below = 0;
+            out.push(Decision::Revoked {
+                condition: nominated,
+                rule: Rule::Revocation,
             });
         }
     }

@@ -82,6 +82,10 @@ pub struct DecisionArgs {
     /// Exponent on the similarity before normalising (1: the paper's eq. 12).
     #[arg(long, value_name = "S")]
     pub sharpness: Option<f64>,
+    /// Revoke a nomination when its probability stays below this for a window (0: never,
+    /// the paper's final nominations).
+    #[arg(long, value_name = "P")]
+    pub revoke_below: Option<f64>,
 }
 
 impl DecisionArgs {
@@ -94,6 +98,7 @@ impl DecisionArgs {
             rho_nom: self.rho_nom,
             window: self.window,
             sharpness: self.sharpness,
+            revoke_below: self.revoke_below,
         }
     }
 

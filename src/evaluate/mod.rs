@@ -3,6 +3,8 @@
 //!
 //! - accuracy over held-out trajectories and the nomination point as a fraction of the
 //!   trajectory length (a trajectory never nominated counts as decided at 100 %);
+//! - with revocation on, the nomination counted is the one in force at the end of the
+//!   trajectory, and revocations per trajectory are reported beside it;
 //! - accuracy at an observed fraction `f`: the answer after the first `ceil(f T)` samples is the
 //!   nominated condition if one was nominated by then, else the argmax of the integral of `p_n`
 //!   over the samples seen (eq. 13 over `[0, f]`).
@@ -45,6 +47,8 @@ pub struct ReplayOutcome {
     pub answer: usize,
     /// Wall time of each `Classifier::update` call, in nanoseconds.
     pub update_ns: Vec<u64>,
+    /// Nominations revoked (the revocation rule, SPEC 6 option).
+    pub revocations: usize,
 }
 
 impl ReplayOutcome {
@@ -74,15 +78,25 @@ pub fn replay(
     let mut nomination_horizon = None;
     let mut nomination_phase = None;
     let mut update_ns = Vec::with_capacity(len);
+    let mut revocations = 0;
     for (k, (pose, &tk)) in poses.iter().zip(t).enumerate() {
         let start = Instant::now();
         classifier.update(&mut stream, pose, tk, &mut decisions);
         update_ns.push(start.elapsed().as_nanos() as u64);
         for d in &decisions {
-            if let Decision::Nominated { condition, .. } = d {
-                nomination = Some((*condition, k + 1));
-                nomination_horizon = Some(classifier.horizon(&stream, *condition));
-                nomination_phase = Some(classifier.phase(&stream, *condition));
+            match *d {
+                Decision::Nominated { condition, .. } => {
+                    nomination = Some((condition, k + 1));
+                    nomination_horizon = Some(classifier.horizon(&stream, condition));
+                    nomination_phase = Some(classifier.phase(&stream, condition));
+                }
+                Decision::Revoked { .. } => {
+                    nomination = None;
+                    nomination_horizon = None;
+                    nomination_phase = None;
+                    revocations += 1;
+                }
+                Decision::Eliminated { .. } => {}
             }
         }
         for (c, &at) in checkpoints.iter().enumerate() {
@@ -104,6 +118,7 @@ pub fn replay(
         phases_at,
         answer: stream.rules().answer(),
         update_ns,
+        revocations,
     }
 }
 
@@ -129,6 +144,8 @@ pub struct ClassificationMetrics {
     pub nominated_fraction: f64,
     /// Among nominated trajectories, the fraction nominated correctly.
     pub nomination_precision: f64,
+    /// Nominations revoked per trajectory.
+    pub revocations_per_trajectory: f64,
 }
 
 /// Per-sample classification time, microseconds.
@@ -187,6 +204,8 @@ pub fn classification_metrics(
         } else {
             nominated.iter().filter(|(c, t)| c == t).count() as f64 / nominated.len() as f64
         },
+        revocations_per_trajectory: outcomes.iter().map(|o| o.revocations).sum::<usize>() as f64
+            / n,
     }
 }
 

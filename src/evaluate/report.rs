@@ -62,6 +62,9 @@ pub struct Report {
     pub accuracy_at: std::collections::BTreeMap<String, f64>,
     pub nominated_fraction: f64,
     pub nomination_precision: f64,
+    /// Nominations revoked per test trajectory (0 with revocation off).
+    #[serde(default)]
+    pub revocations_per_trajectory: f64,
     /// `None` when nothing was nominated.
     pub velocity_rmse_dmag: Option<f64>,
     /// Error of the predicted final pose at nomination ([`crate::final_pose`]).
@@ -339,6 +342,7 @@ impl Accumulator {
             accuracy_at: metrics.accuracy_at,
             nominated_fraction: metrics.nominated_fraction,
             nomination_precision: metrics.nomination_precision,
+            revocations_per_trajectory: metrics.revocations_per_trajectory,
             velocity_rmse_dmag: mean_or_none(self.sq_err, self.n_err).map(f64::sqrt),
             final_position_error_m: mean_or_none(self.pos_err, self.n_final),
             final_rotation_error_deg: mean_or_none(self.rot_err, self.n_final),

@@ -453,3 +453,89 @@ async fn a_client_that_never_reads_is_disconnected_after_the_idle_timeout() {
     flood.abort();
     server.stop().await;
 }
+
+/// The samples of `a` up to `split` of its length, then those of `b` from `split` on, with
+/// `b`'s times moved to follow on: a hand that changes its mind.
+pub(crate) fn change_of_mind(a: &[SampleDoc], b: &[SampleDoc], split: f64) -> Vec<SampleDoc> {
+    let (ka, kb) = (
+        (a.len() as f64 * split) as usize,
+        (b.len() as f64 * split) as usize,
+    );
+    let mut out = a[..ka].to_vec();
+    let shift = out.last().map_or(0.0, |s| s.t) + (b[1].t - b[0].t) - b[kb].t;
+    out.extend(b[kb..].iter().map(|s| SampleDoc {
+        t: s.t + shift,
+        ..s.clone()
+    }));
+    out
+}
+
+#[tokio::test]
+async fn a_revoked_nomination_is_sent_cleared_and_may_be_made_again() {
+    let dir = demo_dir();
+    let server = TestServer::start_with(Config {
+        models_dir: dir.path().to_path_buf(),
+        ..test_config()
+    })
+    .await;
+    let (_, a) = trajectory(1);
+    let (_, b) = trajectory(6);
+    let samples = change_of_mind(&a, &b, 0.5);
+    let mut socket = connect(
+        &server,
+        "?revoke_below=0.3&warmup=5&window=5&theta_nom=0.6&rho_nom=2&theta_elim=0&rho_elim=0",
+    )
+    .await;
+    let (hello, _) = until(&mut socket, "session").await;
+    assert_eq!(hello["decision"]["revoke_below"], 0.3);
+    let mut frames = Vec::new();
+    for s in &samples {
+        send(&mut socket, &serde_json::to_value(s).expect("sample")).await;
+        loop {
+            let m = next_json(&mut socket).await;
+            let done = m["type"] == "probabilities";
+            frames.push(m);
+            if done {
+                break;
+            }
+        }
+    }
+    // Events of the last sample come after its probabilities: one more message may be due.
+    send(&mut socket, &json!({"type": "reset"})).await;
+    let (_, tail) = until(&mut socket, "reset").await;
+    frames.extend(tail);
+    let events: Vec<&Value> = frames
+        .iter()
+        .filter(|m| m["type"] == "nominated" || m["type"] == "revoked")
+        .collect();
+    let revoked = events
+        .iter()
+        .position(|m| m["type"] == "revoked")
+        .unwrap_or_else(|| panic!("no revocation in {events:?}"));
+    assert!(revoked > 0 && events[revoked - 1]["type"] == "nominated");
+    let (nominated, revocation) = (events[revoked - 1], events[revoked]);
+    assert_eq!(revocation["condition"], nominated["condition"]);
+    assert_eq!(revocation["rule"], "revocation");
+    assert!(revocation["step"].as_u64().unwrap() > nominated["step"].as_u64().unwrap());
+    assert!(revocation["t"].as_f64().unwrap() > nominated["t"].as_f64().unwrap());
+    // After the revocation no prediction of the revoked nomination is sent, and the next
+    // probabilities frame shows the session undecided again until a new nomination.
+    let at = frames
+        .iter()
+        .position(|m| m["type"] == "revoked")
+        .expect("revoked frame");
+    let renominated = frames[at..].iter().position(|m| m["type"] == "nominated");
+    let until_next = renominated.map_or(frames.len(), |k| at + k);
+    assert!(
+        frames[at..until_next]
+            .iter()
+            .all(|m| m["type"] != "prediction"),
+        "a prediction after the revocation, before any new nomination"
+    );
+    // The rules run again after the revocation: the session nominates again, later.
+    let again = renominated
+        .map(|k| &frames[at + k])
+        .expect("nominated again");
+    assert!(again["step"].as_u64().unwrap() > revocation["step"].as_u64().unwrap());
+    server.stop().await;
+}

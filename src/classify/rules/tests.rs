@@ -11,6 +11,7 @@ fn params() -> DecisionParams {
         rho_nom: 1e9, // window nomination off unless a test turns it on
         window: 4,
         sharpness: 1.0,
+        revoke_below: 0.0,
     }
 }
 
@@ -273,4 +274,79 @@ fn overrides_are_validated() {
         })
         .unwrap();
     assert_eq!(ok.window, 7);
+}
+
+#[test]
+fn a_nomination_below_revoke_below_for_a_window_is_revoked_and_may_come_again() {
+    let p = DecisionParams {
+        warmup: 1,
+        theta_elim: 0.0,
+        window: 3,
+        theta_nom: 0.8,
+        revoke_below: 0.3,
+        ..params()
+    };
+    let mut s = RuleState::new(2, p);
+    let seq: Vec<&[f64]> = vec![
+        &[0.9, 0.1], // 1: nominated 0
+        &[0.2, 0.8], // 2: below 1
+        &[0.5, 0.5], // 3: back above: the count restarts
+        &[0.2, 0.8], // 4, 5, 6: three in a row
+        &[0.1, 0.9],
+        &[0.2, 0.8],
+        &[0.1, 0.9], // 7: nominated 1
+    ];
+    let got = run(&mut s, &seq);
+    assert_eq!(
+        got,
+        vec![
+            (
+                1,
+                Decision::Nominated {
+                    condition: 0,
+                    rule: Rule::AbsoluteNomination
+                }
+            ),
+            (
+                6,
+                Decision::Revoked {
+                    condition: 0,
+                    rule: Rule::Revocation
+                }
+            ),
+            (
+                7,
+                Decision::Nominated {
+                    condition: 1,
+                    rule: Rule::AbsoluteNomination
+                }
+            ),
+        ]
+    );
+    assert_eq!(s.answer(), 1);
+    // With revoke_below 0 (the paper's rule) the first nomination is final.
+    let mut paper = RuleState::new(
+        2,
+        DecisionParams {
+            revoke_below: 0.0,
+            ..p
+        },
+    );
+    let got = run(&mut paper, &seq);
+    assert_eq!(got.len(), 1);
+    assert_eq!(paper.answer(), 0);
+    assert!(!paper.tracking());
+}
+
+#[test]
+fn revoke_below_must_be_a_probability_below_one() {
+    for bad in [-0.1, 1.0, f64::NAN] {
+        let e = DecisionParams::default()
+            .with(&DecisionOverrides {
+                revoke_below: Some(bad),
+                ..DecisionOverrides::default()
+            })
+            .unwrap_err();
+        assert_eq!(e.field, "revoke_below");
+    }
 }

@@ -31,6 +31,7 @@ pub struct EvaluateQuery {
     pub rho_nom: Option<f64>,
     pub window: Option<usize>,
     pub sharpness: Option<f64>,
+    pub revoke_below: Option<f64>,
 }
 
 impl EvaluateQuery {
@@ -43,6 +44,7 @@ impl EvaluateQuery {
             rho_nom: self.rho_nom,
             window: self.window,
             sharpness: self.sharpness,
+            revoke_below: self.revoke_below,
         }
     }
 }

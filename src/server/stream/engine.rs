@@ -25,7 +25,7 @@ use super::protocol::{
     Ack, ClientMessage, ErrorFrame, FrameError, Hello, MAX_BATCH, MAX_MESSAGE_BYTES, Probabilities,
     close, parse,
 };
-use crate::classify::DecisionParams;
+use crate::classify::{DecisionParams, EventKind};
 use crate::dataset::SampleDoc;
 use crate::server::metrics::Metrics;
 use crate::server::registry::ReadyModel;
@@ -221,7 +221,17 @@ where
         let events: Vec<_> = self.session.events().collect();
         for event in &events {
             let text = serde_json::to_string(event).map_err(|_| Closed)?;
-            self.send_frame(text, Some(Kept::Event)).await?;
+            if event.kind == EventKind::Revoked {
+                // The revoked nomination's prediction is void, also one still being computed.
+                self.generation += 1;
+                self.last_rollout = None;
+                if let Some((_, h)) = self.pending.take() {
+                    h.abort();
+                }
+                self.send_frame(text, Some(Kept::Revocation)).await?;
+            } else {
+                self.send_frame(text, Some(Kept::Event)).await?;
+            }
         }
         self.maybe_predict();
         Ok(())
@@ -676,5 +686,84 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_nomination_that_stops_fitting_is_revoked_and_its_prediction_dropped() {
+        let (model, _) = model();
+        let doc = generate(&SynthOptions {
+            seed: 5,
+            conditions: 2,
+            trajectories: 3,
+            rate_hz: 60.0,
+        });
+        // Condition 0 up to half way, then condition 1 from half way on.
+        let (a, b) = (
+            &doc.conditions[0].trajectories[0].samples,
+            &doc.conditions[1].trajectories[0].samples,
+        );
+        let (ka, kb) = (a.len() / 2, b.len() / 2);
+        let shift = a[ka - 1].t + (b[1].t - b[0].t) - b[kb].t;
+        let mut samples = a[..ka].to_vec();
+        samples.extend(b[kb..].iter().map(|s| SampleDoc {
+            t: s.t + shift,
+            ..s.clone()
+        }));
+        let frames: Vec<Inbound> = samples
+            .iter()
+            .map(|s| Inbound::Text(serde_json::to_string(s).expect("encode")))
+            .collect();
+        let mut options = options(&model);
+        options.params = DecisionParams {
+            warmup: 5,
+            window: 5,
+            theta_nom: 0.6,
+            rho_nom: 2.0,
+            theta_elim: 0.0,
+            rho_elim: 0.0,
+            revoke_below: 0.3,
+            ..options.params
+        };
+        let (_tx, rx) = watch::channel(false);
+        let messages =
+            texts(&session(model.clone(), options.clone(), frames.clone(), false, rx).await);
+        let kinds: Vec<&str> = messages
+            .iter()
+            .filter_map(|m| m["type"].as_str())
+            .filter(|k| *k == "nominated" || *k == "revoked")
+            .collect();
+        assert_eq!(kinds, ["nominated", "revoked", "nominated"], "{messages:?}");
+        let event = |kind: &str, nth: usize| {
+            messages
+                .iter()
+                .filter(|m| m["type"] == kind)
+                .nth(nth)
+                .expect("event")
+                .clone()
+        };
+        let (first, revoked, second) = (
+            event("nominated", 0),
+            event("revoked", 0),
+            event("nominated", 1),
+        );
+        assert_eq!(first["condition"], doc.conditions[0].label.as_str());
+        assert_eq!(revoked["condition"], first["condition"]);
+        assert_eq!(revoked["rule"], "revocation");
+        assert_eq!(second["condition"], doc.conditions[1].label.as_str());
+        // Every prediction sent belongs to the nomination in force when it arrives.
+        let mut current = None;
+        for m in &messages {
+            match m["type"].as_str() {
+                Some("nominated") => current = Some(m["condition"].clone()),
+                Some("revoked") => current = None,
+                Some("prediction") => assert_eq!(Some(m["condition"].clone()), current),
+                _ => {}
+            }
+        }
+        // The paper's rule (revoke_below 0): the first nomination stays.
+        options.params.revoke_below = 0.0;
+        let (_tx, rx) = watch::channel(false);
+        let paper = texts(&session(model, options, frames, false, rx).await);
+        assert_eq!(paper.iter().filter(|m| m["type"] == "revoked").count(), 0);
     }
 }

@@ -69,6 +69,8 @@ pub enum Kept {
     Event,
     /// `prediction`: the latest is kept.
     Prediction,
+    /// `revoked`: kept like an event; the kept prediction is void.
+    Revocation,
 }
 
 impl LiveSession {
@@ -95,6 +97,10 @@ impl LiveSession {
         match kind {
             Kept::Event => kept.events.push(frame.clone()),
             Kept::Prediction => kept.prediction = Some(frame.clone()),
+            Kept::Revocation => {
+                kept.events.push(frame.clone());
+                kept.prediction = None;
+            }
         }
         if self.watched() {
             let _ = self.tap.send(frame);

@@ -62,6 +62,7 @@ function newRun(conditions, mode) {
     series: new Map(conditions.map((l) => [l, []])),   // label -> [[t, p], ...]
     eliminated: new Map(),                              // label -> event
     nominated: null,                                    // event
+    revoked: [],                                        // revoked nomination events
     observed: [],                                       // [[x, y, z], ...]
     recorded: replay ? replay.samples.map((s) => s.position) : [],
     prediction: null,
@@ -73,6 +74,7 @@ function clearTrajectory() {
   for (const l of run.labels) run.series.set(l, []);
   run.eliminated.clear();
   run.nominated = null;
+  run.revoked = [];
   run.observed = [];
   run.prediction = null;
   run.t0 = null;
@@ -118,6 +120,14 @@ function onFrame(msg) {
       if (run.t0 === null || msg.t < run.t0) run.t0 = msg.t;
       run.nominated = msg;
       setStatus("nominated", nominationText());
+      break;
+    case "revoked":
+      // The nomination is withdrawn: its prediction goes with it; another may come.
+      if (run.t0 === null || msg.t < run.t0) run.t0 = msg.t;
+      run.revoked.push(msg);
+      run.nominated = null;
+      run.prediction = null;
+      setStatus("streaming", `${msg.condition} revoked at step ${msg.step} (${msg.rule}).`);
       break;
     case "prediction":
       run.prediction = msg;
@@ -381,6 +391,12 @@ function drawProbabilities() {
       el("path", { d: `M${x - 4},${y - 4}L${x + 4},${y + 4}M${x - 4},${y + 4}L${x + 4},${y - 4}`, stroke: run.color.get(label), "stroke-width": 2 }, mark);
       el("title", {}, mark).textContent = `${label} eliminated at step ${gone.step} by ${gone.rule}`;
     }
+  }
+  for (const r of run.revoked) {
+    const x = xs(r.t);
+    const g = el("g", { class: "revocation", "data-condition": r.condition, "data-step": r.step }, svg);
+    el("line", { x1: x, x2: x, y1: T, y2: H - B, stroke: run.color.get(r.condition), "stroke-width": 1, "stroke-dasharray": "1 3" }, g);
+    el("title", {}, g).textContent = `${r.condition} revoked at step ${r.step} (${r.rule})`;
   }
   if (run.nominated) {
     const n = run.nominated;
