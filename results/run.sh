@@ -1,19 +1,23 @@
 #!/usr/bin/env bash
-# Regenerates results/*.json (see RESULTS.md). Usage: results/run.sh [DATA_DIR] [BIN]
+# Regenerates results/held-out/*.json (see RESULTS.md). Usage: results/run.sh [DATA_DIR] [BIN]
+# Default settings throughout (similarity auto, calibration by blocked cross-validation),
+# each run with its DTW-1NN baseline on the same split (--baselines).
 set -euo pipefail
 data=${1:-../shared/data}
 bin=${2:-target/release/handover}
-out=$(dirname "$0")
-for f in ipromps-20171128-robot ipromps-20171128-human ipromps-20180329-human ipromps-20180329-robot buetepage-right-hand; do
-  for s in paper nearest dtw kinematic; do
-    "$bin" evaluate --train "$data/$f.json" --folds 5 --seed 7 --similarity "$s" --json > "$out/$f.$s.json"
-  done
+out=$(dirname "$0")/held-out
+mkdir -p "$out"
+# Files with more than one condition and at least two trajectories in each.
+files="ipromps-20171128-robot ipromps-20171128-human ipromps-20180329-human ipromps-20180329-robot buetepage-right-hand"
+# Time-ordered: per condition the first 60 % of the trajectories in id order train.
+for f in $files; do
+  "$bin" evaluate --train "$data/$f.json" --split ordered --train-fraction 0.6 --baselines --json > "$out/$f.ordered.json"
 done
-# The ipromps recordings log a ~30 Hz Kinect at 50-100 rows/s: drop repeated rows, resample.
-for f in ipromps-20171128-robot ipromps-20171128-human ipromps-20180329-human ipromps-20180329-robot; do
-  "$bin" evaluate --train "$data/$f.json" --folds 5 --seed 7 --dedup --resample 30 --json > "$out/$f.kinematic-resampled.json"
-done
-"$bin" synth --out /tmp/handover-synth-paper-scale.json --seed 1 --trajectories 15
-for s in paper kinematic; do
-  "$bin" evaluate --train /tmp/handover-synth-paper-scale.json --folds 5 --seed 7 --similarity "$s" --json > "$out/synthetic.$s.json"
+# Synthetic paper-scale: trained on seed 21, tested on seed 22.
+"$bin" synth --out /tmp/handover-synth-21.json --seed 21 --trajectories 15
+"$bin" synth --out /tmp/handover-synth-22.json --seed 22 --trajectories 15
+"$bin" evaluate --train /tmp/handover-synth-21.json --test /tmp/handover-synth-22.json --baselines --json > "$out/synthetic.seed21-seed22.json"
+# 5-fold cross-validation by trajectory (seeded, stratified).
+for f in $files; do
+  "$bin" evaluate --train "$data/$f.json" --folds 5 --seed 7 --baselines --json > "$out/$f.folds.json"
 done
