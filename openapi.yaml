@@ -518,8 +518,20 @@ paths:
         set; its condition labels must be the model's) through the classifier, sample by
         sample, and reports the SPEC 7 metrics: accuracy, nomination point, accuracy at observed
         fractions, one-step velocity error and final-pose error after nomination. Query
-        parameters override the model's decision parameters for this evaluation.
+        parameters override the model's decision parameters for this evaluation;
+        `baselines=true` adds the DTW-1NN baseline measured on the same test trajectories
+        against the model's training trajectories (`baselines` in the report).
       parameters:
+        - name: baselines
+          in: query
+          required: false
+          description: >
+            Also run DTW-1NN on the observed prefix (open-end DTW, `d_mag` over positions and
+            orientations, against every training trajectory of the model) and report its
+            accuracy at the same observed fractions.
+          schema:
+            type: boolean
+            default: false
         - $ref: '#/components/parameters/Warmup'
         - $ref: '#/components/parameters/ThetaElim'
         - $ref: '#/components/parameters/RhoElim'
@@ -527,6 +539,7 @@ paths:
         - $ref: '#/components/parameters/RhoNom'
         - $ref: '#/components/parameters/Window'
         - $ref: '#/components/parameters/Sharpness'
+        - $ref: '#/components/parameters/RevokeBelow'
       requestBody:
         required: true
         content:
@@ -647,6 +660,11 @@ paths:
           (probabilities of the active conditions, eq. 12; `step` counts accepted samples from 1);
         - `eliminated` / `nominated`, after the `probabilities` of the sample that caused them:
           `{"type": "nominated", "condition": "b-r", "rule": "window_nomination", "step": 131, "t": 0.546, "phase": 0.31}`;
+        - `revoked` (only with `revoke_below > 0`), when the nominated condition's probability
+          stayed below `revoke_below` for `window` samples:
+          `{"type": "revoked", "condition": "b-r", "rule": "revocation", "step": 170, "t": 0.708, "phase": 0.44}`.
+          The nomination and its prediction are void (a prediction still being computed is
+          dropped); the rules run again and may nominate again;
         - `prediction`, at nomination and then every `prediction_refresh_steps` samples (computed
           off the session loop, so it may arrive a few samples later; its `from_step` says which
           sample it starts from): the `Prediction` schema plus `"type": "prediction"`;
@@ -673,6 +691,7 @@ paths:
         - $ref: '#/components/parameters/RhoNom'
         - $ref: '#/components/parameters/Window'
         - $ref: '#/components/parameters/Sharpness'
+        - $ref: '#/components/parameters/RevokeBelow'
       responses:
         '401':
           $ref: '#/components/responses/Unauthorized'
@@ -928,6 +947,17 @@ components:
         type: integer
         minimum: 1
         maximum: 10000
+    RevokeBelow:
+      name: revoke_below
+      in: query
+      required: false
+      description: >
+        Revoke a nomination when the nominated condition's probability stays below this for
+        `window` samples (0: never, the paper's final nominations).
+      schema:
+        type: number
+        minimum: 0
+        exclusiveMaximum: 1
     Sharpness:
       name: sharpness
       in: query
@@ -1458,8 +1488,18 @@ components:
         (inverse Mahalanobis distance, eq. 12), `nearest` (inverse distance to the closest
         training pose), `softmax` (`exp(-min d / temperature)`), `dtw` (open-end DTW cost per
         sample, `exp(-c / temperature)`), `kinematic` (nearest with the velocity over the last
-        `lag_s` seconds weighted by `weight_s`; the default, `weight_s` 1, `lag_s` 0.1).
+        `lag_s` seconds weighted by `weight_s`, 1 and 0.1 by default), `auto` (the default
+        of a fit: one of `kinematic`, `dtw`, `nearest`, `softmax` with their defaults, chosen by
+        the calibration's blocked cross-validation; `calibration.similarity` names the one
+        chosen and `calibration.similarities` holds every candidate's scores).
       oneOf:
+        - type: object
+          title: auto
+          required: [kind]
+          additionalProperties: false
+          properties:
+            kind:
+              const: auto
         - type: object
           title: paper
           required: [kind]
@@ -1622,7 +1662,7 @@ components:
     DecisionParams:
       type: object
       description: Every parameter of the decision rules (paper section III-B, SPEC 6).
-      required: [warmup, theta_elim, rho_elim, theta_nom, rho_nom, window, sharpness]
+      required: [warmup, theta_elim, rho_elim, theta_nom, rho_nom, window, sharpness, revoke_below]
       additionalProperties: false
       properties:
         warmup:
@@ -1648,6 +1688,9 @@ components:
         sharpness:
           type: number
           description: Exponent applied to the similarity before normalising.
+        revoke_below:
+          type: number
+          description: Revocation threshold (0 never revokes, the paper's rule).
     DecisionOverrides:
       type: object
       description: >
@@ -1687,10 +1730,17 @@ components:
           exclusiveMinimum: 0
           maximum: 100
           description: Exponent `s` applied to the similarity before normalising (default 1, the paper's eq. 12).
+        revoke_below:
+          type: number
+          minimum: 0
+          exclusiveMaximum: 1
+          description: >
+            Revoke a nomination when the nominated condition's probability stays below this
+            for `window` samples (default 0: never, the paper's final nominations).
     ModelOptions:
       type: object
       description: Everything that decides how a model is fitted and classifies (as emitted).
-      required: [fit, similarity, decision, calibrate]
+      required: [fit, similarity, decision, calibrate, target_precision]
       additionalProperties: false
       properties:
         fit:
@@ -1701,7 +1751,12 @@ components:
           $ref: '#/components/schemas/DecisionParams'
         calibrate:
           type: boolean
-          description: Decision parameters are chosen by leave-one-trajectory-out on the training set.
+          description: Decision parameters (and for `auto` the similarity) are chosen by blocked cross-validation on the training set.
+        target_precision:
+          type: number
+          exclusiveMinimum: 0
+          maximum: 1
+          description: Calibration picks the earliest setting whose Wilson lower bound of nomination precision reaches this.
     ModelOptionsInput:
       type: object
       description: Options of a fit; every field has a default, so `{}` is valid.
@@ -1720,7 +1775,19 @@ components:
         calibrate:
           type: boolean
           default: true
-          description: Choose the decision parameters by leave-one-trajectory-out on the training set.
+          description: >
+            Choose the decision parameters (and for `auto` the similarity) by blocked
+            cross-validation on the training set: each condition's trajectories in id order
+            are cut into 5 consecutive blocks, held out one block at a time.
+        target_precision:
+          type: number
+          exclusiveMinimum: 0
+          maximum: 1
+          default: 0.95
+          description: >
+            Calibration picks the earliest-nominating setting whose Wilson lower bound
+            (one-sided 95 %) of nomination precision, over the setting and its grid
+            neighbours, reaches this; when none does, the one with the highest bound.
 
     # ---------------------------------------------------------------- models
     CreateModel:
@@ -1916,28 +1983,65 @@ components:
           type: number
     Calibration:
       type: object
-      description: What calibration (leave one trajectory out) chose and how the choice scored.
+      description: >
+        What calibration chose and how the choice scored on held-out blocks of the training
+        set. Models fitted before blocked cross-validation carry `method: leave-one-out` and
+        only the fields they had.
       required:
         - params
-        - loo_accuracy
-        - loo_mean_nomination_fraction
-        - default_loo_accuracy
-        - default_loo_mean_nomination_fraction
+        - method
+        - cv_accuracy
+        - cv_mean_nomination_fraction
+        - default_cv_accuracy
+        - default_cv_mean_nomination_fraction
         - trajectories
         - candidates
       additionalProperties: false
       properties:
         params:
           $ref: '#/components/schemas/DecisionParams'
-        loo_accuracy:
+        similarity:
+          anyOf:
+            - $ref: '#/components/schemas/Similarity'
+            - type: 'null'
+          description: The similarity chosen (the one requested unless `auto`).
+        method:
+          type: string
+          enum: [leave-one-out, blocked-accuracy, blocked-bound, blocked-bound-plateau]
+          description: How trajectories were held out and the setting chosen.
+        target_precision:
+          type: [number, 'null']
+        target_met:
+          type: [boolean, 'null']
+          description: Whether the chosen setting's credited precision bound meets `target_precision`.
+        cv_accuracy:
           type: number
-        loo_mean_nomination_fraction:
+          description: Held-out accuracy with the chosen parameters.
+        cv_mean_nomination_fraction:
           type: number
-        default_loo_accuracy:
+        scores:
+          anyOf:
+            - $ref: '#/components/schemas/CalibrationScores'
+            - type: 'null'
+        default_cv_accuracy:
           type: number
-          description: Leave-one-out accuracy with the built-in defaults, for comparison.
-        default_loo_mean_nomination_fraction:
+          description: Held-out accuracy with the built-in defaults, for comparison.
+        default_cv_mean_nomination_fraction:
           type: number
+        similarities:
+          type: array
+          description: "`auto` only: each candidate similarity's best setting and its scores."
+          items:
+            type: object
+            required: [similarity, params, scores]
+            additionalProperties: false
+            properties:
+              similarity:
+                $ref: '#/components/schemas/Similarity'
+              params:
+                $ref: '#/components/schemas/DecisionParams'
+              scores:
+                $ref: '#/components/schemas/CalibrationScores'
         trajectories:
           type: integer
           minimum: 0
@@ -1945,7 +2049,30 @@ components:
         candidates:
           type: integer
           minimum: 0
-          description: Candidate parameter sets tried.
+          description: Candidate parameter sets tried per similarity.
+    CalibrationScores:
+      type: object
+      description: How one setting scored on the held-out trajectories of calibration.
+      required: [accuracy, accuracy_at, mean_nomination_fraction, nominated_fraction, nomination_precision, precision_lower_bound, revocations_per_trajectory]
+      additionalProperties: false
+      properties:
+        accuracy:
+          type: number
+        accuracy_at:
+          type: object
+          additionalProperties:
+            type: number
+        mean_nomination_fraction:
+          type: number
+        nominated_fraction:
+          type: number
+        nomination_precision:
+          type: number
+        precision_lower_bound:
+          type: number
+          description: Wilson lower bound (one-sided 95 %) of nomination precision credited to the setting (the lowest over it and its grid neighbours).
+        revocations_per_trajectory:
+          type: number
     ModelList:
       type: object
       required: [items]
@@ -2000,6 +2127,7 @@ components:
         - accuracy_at
         - nominated_fraction
         - nomination_precision
+        - revocations_per_trajectory
         - velocity_rmse_dmag
         - final_position_error_m
         - final_rotation_error_deg
@@ -2053,7 +2181,11 @@ components:
           type: number
           minimum: 0
           maximum: 1
-          description: Among nominated trajectories, the fraction nominated correctly (0 when none).
+          description: Among nominated trajectories, the fraction nominated correctly (0 when none); with revocation, the nomination in force at the end.
+        revocations_per_trajectory:
+          type: number
+          minimum: 0
+          description: Nominations revoked per test trajectory (0 with revocation off).
         velocity_rmse_dmag:
           type: [number, 'null']
           description: One-step velocity RMSE in `d_mag` after nomination.
@@ -2122,6 +2254,41 @@ components:
             $ref: '#/components/schemas/ConditionMetrics'
         settings:
           $ref: '#/components/schemas/Settings'
+        baselines:
+          $ref: '#/components/schemas/Baselines'
+    Baselines:
+      type: object
+      description: >
+        Baselines measured on the same test trajectories in the same run (only with
+        `baselines=true`). `dtw_1nn`: the label of the training trajectory with the smallest
+        open-end DTW cost of the observed prefix (`d_mag` local distance).
+      required: [dtw_1nn]
+      additionalProperties: false
+      properties:
+        dtw_1nn:
+          type: object
+          required: [n_test, accuracy_at]
+          additionalProperties: false
+          properties:
+            n_test:
+              type: integer
+              minimum: 0
+            accuracy_at:
+              type: object
+              description: Accuracy after observing the first `ceil(f T)` samples, by fraction `f`.
+              required: ['0.2', '0.4', '0.6', '0.8', '1.0']
+              additionalProperties: false
+              properties:
+                '0.2':
+                  type: number
+                '0.4':
+                  type: number
+                '0.6':
+                  type: number
+                '0.8':
+                  type: number
+                '1.0':
+                  type: number
     Timing:
       type: object
       description: Per-sample classification time, microseconds.
@@ -2176,6 +2343,13 @@ components:
         max_points:
           type: [integer, 'null']
           minimum: 0
+        split:
+          type: string
+          enum: [folds, ordered]
+          description: Held-out evaluation of a training set only (never set by this endpoint).
+        train_fraction:
+          type: number
+          description: Time-ordered split only (never set by this endpoint).
         folds:
           type: integer
           minimum: 0
@@ -2263,14 +2437,14 @@ components:
       properties:
         type:
           type: string
-          enum: [eliminated, nominated]
+          enum: [eliminated, nominated, revoked]
         condition:
           type: string
           description: Label of the condition.
         rule:
           type: string
           description: Which rule fired.
-          enum: [absolute_elimination, window_elimination, absolute_nomination, window_nomination, last_remaining]
+          enum: [absolute_elimination, window_elimination, absolute_nomination, window_nomination, last_remaining, revocation]
         step:
           type: integer
           minimum: 0

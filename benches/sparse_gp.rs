@@ -259,7 +259,7 @@ fn accuracy_section(data: Option<&str>) {
         "predictor", "vel. RMSE", "final pos m", "rollout m", "rollout deg", "accuracy"
     );
     let params = exact.options.decision;
-    let r = evaluate(&exact, &test, params).expect("evaluates");
+    let r = evaluate(&exact, &test, params, false).expect("evaluates");
     print_row(
         &format!("exact n={}", exact.conditions[0].gp.points_used),
         &r,
@@ -280,12 +280,12 @@ fn accuracy_section(data: Option<&str>) {
         for (cm, c) in model.conditions.iter_mut().zip(&train.conditions) {
             cm.gp = sparse_of(&cm.gp, c, &options_fit(&exact), &opts);
         }
-        let r = evaluate(&model, &test, params).expect("evaluates");
+        let r = evaluate(&model, &test, params, false).expect("evaluates");
         print_row(&format!("{method:?} m={m}"), &r);
     }
     let mut dtw = exact.clone();
     dtw.options.similarity = Similarity::Dtw { temperature: 0.05 };
-    let r = evaluate(&dtw, &test, params).expect("evaluates");
+    let r = evaluate(&dtw, &test, params, false).expect("evaluates");
     println!(
         "DTW-1NN (same split, same thresholds): final accuracy {:.3}, {}",
         r.accuracy,

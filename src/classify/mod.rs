@@ -4,13 +4,16 @@
 //! training trajectory ([`search`]), a similarity over those distances ([`similarity`]), the
 //! probabilities `p_n(tau)` (eq. 12), and the four decision rules ([`rules`]). After
 //! nomination only the nominated condition is searched, to keep the phase estimate
-//! `phi = mean_j(idx_j / (T_j - 1))` current for the prediction.
+//! `phi = mean_j(idx_j / (T_j - 1))` current for the prediction, unless revocation is on
+//! (`revoke_below > 0`): then every active condition still is.
 //!
 //! [`Classifier`] is the immutable, shareable part (built once per model); [`Stream`] is the
-//! small per-stream state. [`Classifier::update`] allocates nothing once a stream has seen its
+//! small per-stream state. [`calibrate`] chooses a model's decision parameters and similarity
+//! from its training data. [`Classifier::update`] allocates nothing once a stream has seen its
 //! first sample (the eigen-clip path of the paper similarity on an indefinite Gram matrix
 //! excepted).
 
+pub mod calibrate;
 pub mod kinematics;
 pub mod rules;
 pub mod search;
@@ -76,7 +79,7 @@ pub struct Stream {
     probabilities: Vec<f64>,
     scores: Vec<f64>,
     /// `ln` of each active condition's score up to a common constant (no underflow), for
-    /// re-running the rules offline ([`crate::evaluate::calibrate`]).
+    /// re-running the rules offline ([`calibrate`]).
     log_scores: Vec<f64>,
     distances: Vec<f64>,
     closest_poses: Vec<PackedPose>,
@@ -162,6 +165,7 @@ impl Classifier {
         defaults: DecisionParams,
     ) -> Self {
         let mut conditions = conditions;
+        let similarity = similarity.resolved();
         if let Similarity::Kinematic { lag_s, .. } = similarity {
             for t in conditions.iter_mut().flat_map(|c| &mut c.trajectories) {
                 t.prepare_velocities(lag_s);
@@ -272,7 +276,9 @@ impl Classifier {
         if let Similarity::Kinematic { lag_s, .. } = self.similarity {
             stream.velocity = stream.history.push(pose, t, lag_s);
         }
-        if let Some(n) = stream.rules.nominated() {
+        if let Some(n) = stream.rules.nominated()
+            && !stream.rules.tracking()
+        {
             self.search_condition(stream, n, pose);
             return;
         }
@@ -292,8 +298,7 @@ impl Classifier {
 
     fn search_condition(&self, stream: &mut Stream, n: usize, pose: &PackedPose) {
         let base = self.offsets[n];
-        let dtw =
-            matches!(self.similarity, Similarity::Dtw { .. }) && stream.rules.nominated().is_none();
+        let dtw = matches!(self.similarity, Similarity::Dtw { .. }) && stream.rules.tracking();
         for (j, traj) in self.conditions[n].trajectories.iter().enumerate() {
             if dtw {
                 let start = self.pose_offsets[base + j];
@@ -372,7 +377,9 @@ impl Classifier {
                     );
                     inverse(d_m)
                 }
-                Similarity::Nearest | Similarity::Kinematic { .. } => inverse(nearest),
+                Similarity::Nearest | Similarity::Kinematic { .. } | Similarity::Auto => {
+                    inverse(nearest)
+                }
                 // Shifted below by the smallest nearest distance so that exp cannot underflow.
                 Similarity::Softmax { .. } | Similarity::Dtw { .. } => nearest,
             };
@@ -438,7 +445,7 @@ impl Classifier {
 /// One column of open-end DTW (Sakoe & Chiba 1978, with a free end): `D[k] = d_k +
 /// min(D'[k], D'[k-1], D[k-1])` where `D'` is the previous sample's column, in place. Returns the
 /// closest pose (first minimum, as brute force) and `min_k D[k]`.
-fn dtw_step(
+pub(crate) fn dtw_step(
     column: &mut [f64],
     poses: &[PackedPose],
     pose: &PackedPose,
@@ -518,6 +525,8 @@ pub struct Event {
 pub enum EventKind {
     Eliminated,
     Nominated,
+    /// A nomination withdrawn by the revocation rule; the condition may be nominated again.
+    Revoked,
 }
 
 impl Classifier {
@@ -526,6 +535,7 @@ impl Classifier {
         let (kind, condition, rule) = match *d {
             Decision::Eliminated { condition, rule } => (EventKind::Eliminated, condition, rule),
             Decision::Nominated { condition, rule } => (EventKind::Nominated, condition, rule),
+            Decision::Revoked { condition, rule } => (EventKind::Revoked, condition, rule),
         };
         Event {
             kind,

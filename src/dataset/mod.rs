@@ -20,6 +20,7 @@
 
 mod csv_form;
 mod load;
+mod order;
 pub mod synth;
 mod validate;
 
@@ -35,6 +36,7 @@ pub use load::{
     Format, LoadError, json_pointer, load_training_set, load_training_set_with, parse_json,
     read_training_set,
 };
+pub use order::{id_order, natural_cmp};
 pub use validate::{
     DEFAULT_NAME, Limits, MAX_ABS_POSITION_M, MAX_ABS_TIME_S, MAX_NAME_BYTES, MIN_SAMPLES,
     MIN_TIME_STEP_S, MIN_TRAJECTORIES, QUATERNION_NORM_TOLERANCE, SampleIssue, ValidationErrors,
