@@ -1,6 +1,8 @@
 //! A fitted model: one GP per condition (section II), the classifier's training poses and
 //! kernel (section III), the decision parameters and the similarity, in one versioned file.
 
+pub mod memory;
+
 use std::time::Instant;
 
 use rayon::prelude::*;
@@ -281,6 +283,21 @@ impl Model {
         Ok(serde_json::from_slice(bytes)?)
     }
 
+    /// The model as it will be stored and served: its file, and the model read back from that
+    /// file through [`Model::from_json`] and [`Model::check`] (`self` is dropped first, so the
+    /// two never coexist). A model that does not read back (a non-finite number is written
+    /// as `null`, an extreme one may not factor again) is refused with the reason, so that
+    /// nothing is served that a restart or an import could not load.
+    pub fn into_stored(self) -> Result<(Vec<u8>, Model), String> {
+        let bytes = serde_json::to_vec(&self).map_err(|e| format!("cannot encode: {e}"))?;
+        drop(self);
+        let back = Model::from_json(&bytes)
+            .map_err(|e| format!("the model file would not read back: {e}"))?;
+        back.check()
+            .map_err(|e| format!("the model file would not read back: {e}"))?;
+        Ok((bytes, back))
+    }
+
     /// Checks what deserialisation cannot: the model is internally consistent, so serving it
     /// cannot fail on an index or a non-finite number (a model file may come from anywhere).
     /// Requires at least one condition, unique labels, trajectories with as many increasing,
@@ -526,6 +543,24 @@ mod tests {
         let err = Model::from_json(&serde_json::to_vec(&value).unwrap()).unwrap_err();
         assert!(matches!(err, ModelError::Version { found: 99 }), "{err}");
         assert!(err.to_string().contains("99"));
+    }
+
+    #[test]
+    fn a_model_that_would_not_read_back_is_not_storable() {
+        let (_, model) = small_model();
+        let (bytes, back) = model
+            .clone()
+            .into_stored()
+            .expect("a fitted model is storable");
+        assert_eq!(bytes, serde_json::to_vec(&back).unwrap());
+        let mut bad = model.clone();
+        bad.conditions[0].times[0][1] = f64::NAN;
+        let e = bad.into_stored().unwrap_err();
+        assert!(e.contains("would not read back"), "{e}");
+        let mut bad = model;
+        bad.fit_seconds = f64::NAN;
+        let e = bad.into_stored().unwrap_err();
+        assert!(e.contains("would not read back"), "{e}");
     }
 
     #[test]
