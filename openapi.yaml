@@ -323,6 +323,9 @@ paths:
         Queues the fit of a model from a stored training set and answers 202 at once with the
         model resource (status `queued`). Poll the `Location` until `status` is `ready` or
         `failed`. Options are checked before queueing (422); a full fit queue answers 429.
+        A fit whose largest possible model (`min(max_points, samples)` GP inputs per
+        condition) is over the memory budget answers 422 with both numbers; a fitted model
+        over it, or one whose file would not read back, is `failed` with the reason.
       requestBody:
         required: true
         content:
@@ -391,7 +394,10 @@ paths:
       description: >
         Stores a model file (as returned by `GET /v1/models/{id}/export`) under a new id,
         ready at once. A file of another `format_version`, or one that is not internally
-        consistent, answers 422; a body that is not a model file answers 400.
+        consistent, answers 422; a body that is not a model file answers 400. A model whose
+        estimated memory (from the sizes the file declares, before anything is built) is over
+        `--max-model-bytes`, or over what `--max-models-bytes` leaves, answers 413 with both
+        numbers.
       parameters:
         - $ref: '#/components/parameters/Name'
       requestBody:
@@ -1729,6 +1735,7 @@ components:
         - decision
         - calibration
         - fit_seconds
+        - memory_bytes
         - conditions
         - links
       additionalProperties: false
@@ -1774,6 +1781,14 @@ components:
           type: [number, 'null']
           minimum: 0
           description: Wall time of the fit and calibration; `null` unless ready.
+        memory_bytes:
+          type: integer
+          minimum: 0
+          description: >-
+            Estimated resident bytes of the served model (per condition: six n x n Cholesky
+            factors of the GP inputs, the inputs and targets, the training poses and the
+            classifier's index of them, the final-pose bins); 0 unless ready. Counted against
+            `--max-model-bytes` and `--max-models-bytes`.
         conditions:
           type: array
           description: One entry per condition of a ready model; empty otherwise.

@@ -118,6 +118,14 @@ pub struct Config {
     /// /openapi.yaml stay open).
     #[arg(long, env = "HANDOVER_AUTH_READS")]
     pub auth_reads: bool,
+    /// Most memory one served model may keep, bytes (estimated from its sizes before it is
+    /// built: six n x n factors per condition, its poses); larger imports get 413, fits 422
+    /// or `failed`, and a larger file is not loaded at start-up.
+    #[arg(long, env = "HANDOVER_MAX_MODEL_BYTES", default_value_t = Config::DEFAULT_MAX_MODEL_BYTES)]
+    pub max_model_bytes: u64,
+    /// Most memory all served models together may keep, bytes (same estimate).
+    #[arg(long, env = "HANDOVER_MAX_MODELS_BYTES", default_value_t = Config::DEFAULT_MAX_MODELS_BYTES)]
+    pub max_models_bytes: u64,
     /// Size limits of uploaded training sets.
     #[command(flatten)]
     pub limits: UploadLimits,
@@ -172,6 +180,19 @@ fn seconds(s: &str) -> Result<Duration, String> {
 impl Config {
     /// Also the default of `handover health --addr`.
     pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
+    /// 2 GiB: one condition at the largest `max_points` (5,000: 1.2 GB of factors) or about
+    /// 65 at the default 800 (31 MB each).
+    pub const DEFAULT_MAX_MODEL_BYTES: u64 = 2 << 30;
+    /// 8 GiB.
+    pub const DEFAULT_MAX_MODELS_BYTES: u64 = 8 << 30;
+
+    /// The memory budget of served models.
+    pub fn budget(&self) -> crate::model::memory::Budget {
+        crate::model::memory::Budget {
+            per_model: self.max_model_bytes,
+            total: self.max_models_bytes,
+        }
+    }
 
     /// Reads the token file into [`Config::api_tokens`] and checks what spans fields: every
     /// token is long enough (without echoing it), `--auth-reads` has tokens to require.
@@ -233,6 +254,7 @@ mod tests {
         assert_eq!(c.rollout_slots, 1);
         assert!(c.api_tokens.is_empty() && c.api_token_file.is_none() && !c.auth_reads);
         assert_eq!(c.limits.limits(), Limits::default());
+        assert_eq!((c.max_model_bytes, c.max_models_bytes), (2 << 30, 8 << 30));
     }
 
     #[test]

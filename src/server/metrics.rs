@@ -167,6 +167,44 @@ impl Metrics {
             "gauge",
         );
         let _ = writeln!(out, "handover_skipped_files {}", registry.skipped().len());
+        counter(
+            &mut out,
+            "handover_model_memory_bytes",
+            "Estimated resident bytes of each served model.",
+            "gauge",
+        );
+        for entry in registry.models() {
+            if entry.memory_bytes() > 0 {
+                let _ = writeln!(
+                    out,
+                    "handover_model_memory_bytes{{model=\"{}\"}} {}",
+                    escape(&entry.id()),
+                    entry.memory_bytes()
+                );
+            }
+        }
+        counter(
+            &mut out,
+            "handover_models_memory_bytes",
+            "Estimated resident bytes of all served models (the total budget counts these).",
+            "gauge",
+        );
+        let _ = writeln!(
+            out,
+            "handover_models_memory_bytes {}",
+            registry.memory_in_use()
+        );
+        counter(
+            &mut out,
+            "handover_models_memory_limit_bytes",
+            "Total memory budget of served models (HANDOVER_MAX_MODELS_BYTES).",
+            "gauge",
+        );
+        let _ = writeln!(
+            out,
+            "handover_models_memory_limit_bytes {}",
+            registry.budget().total
+        );
         out
     }
 }

@@ -94,7 +94,8 @@ impl Server {
     pub async fn bind(config: Config) -> io::Result<Self> {
         let dir = config.models_dir.clone();
         let limits = config.limits.limits();
-        let registry = tokio::task::spawn_blocking(move || Registry::open(dir, &limits))
+        let budget = config.budget();
+        let registry = tokio::task::spawn_blocking(move || Registry::open(dir, &limits, budget))
             .await
             .map_err(io::Error::other)??;
         for skipped in registry.skipped() {

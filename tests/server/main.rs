@@ -7,6 +7,7 @@ mod contract;
 mod crash;
 mod errors;
 mod flood;
+mod memory;
 mod readme;
 mod registry;
 mod stream;

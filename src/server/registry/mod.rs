@@ -29,6 +29,7 @@ use std::sync::{Arc, Mutex, MutexGuard, RwLock, RwLockReadGuard, RwLockWriteGuar
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::{Format, Limits, Summary, TrainingSet, read_training_set};
+use crate::model::memory::{Budget, Counts, OverBudget};
 use crate::model::{Model, ModelOptions, ReadyModel};
 use files::{modified, now, remove, remove_temporaries, valid_id, write_atomic};
 
@@ -123,6 +124,8 @@ pub struct ModelEntry {
     /// Fit progress in [0, 1], as `f64` bits.
     progress: AtomicU64,
     deleted: AtomicBool,
+    /// Estimated resident bytes of the served model ([`crate::model::memory`]); 0 until ready.
+    memory_bytes: AtomicU64,
 }
 
 impl ModelEntry {
@@ -138,6 +141,7 @@ impl ModelEntry {
             ready: RwLock::new(ready),
             progress: AtomicU64::new(f64::to_bits(progress)),
             deleted: AtomicBool::new(false),
+            memory_bytes: AtomicU64::new(0),
         }
     }
 
@@ -169,6 +173,11 @@ impl ModelEntry {
     pub fn is_deleted(&self) -> bool {
         self.deleted.load(Ordering::Relaxed)
     }
+
+    /// Estimated resident bytes of the served model (0 when none is served).
+    pub fn memory_bytes(&self) -> u64 {
+        self.memory_bytes.load(Ordering::Relaxed)
+    }
 }
 
 /// A stored training set.
@@ -198,6 +207,9 @@ pub struct Registry {
     skipped: Vec<SkippedFile>,
     /// Set at shutdown: fits finishing after it are discarded (they were marked interrupted).
     closing: AtomicBool,
+    budget: Budget,
+    /// Estimated bytes held by the served models (sum of their `memory_bytes`).
+    in_use: Mutex<u64>,
 }
 
 // A panic while a lock was held leaves plain data behind; keep serving it.
@@ -215,15 +227,22 @@ fn write<T>(l: &RwLock<T>) -> RwLockWriteGuard<'_, T> {
 
 impl Registry {
     /// Opens (creating if needed) the models directory `dir` and loads what it holds.
-    pub fn open(dir: impl Into<PathBuf>, limits: &Limits) -> io::Result<Self> {
+    /// A model over `budget` is not loaded (listed in [`Registry::skipped`] with the
+    /// numbers); its size is read from the file before anything is built.
+    pub fn open(dir: impl Into<PathBuf>, limits: &Limits, budget: Budget) -> io::Result<Self> {
         let dir = dir.into();
         let sets_dir = dir.join(SETS_DIR);
         fs::create_dir_all(&sets_dir)?;
-        remove_temporaries(&dir)?;
-        remove_temporaries(&sets_dir)?;
+        for d in [&dir, &sets_dir] {
+            // A read-only directory (served from a snapshot) keeps a crash's leftovers.
+            if let Err(error) = remove_temporaries(d) {
+                tracing::warn!(dir = %d.display(), %error, "temporary files not removed");
+            }
+        }
         let mut skipped = Vec::new();
         let sets = load_sets(&sets_dir, limits, &mut skipped)?;
-        let models = load_models(&dir, &mut skipped)?;
+        let mut in_use = 0;
+        let models = load_models(&dir, &mut skipped, budget, &mut in_use)?;
         Ok(Self {
             dir,
             sets: RwLock::new(sets),
@@ -231,7 +250,36 @@ impl Registry {
             models: RwLock::new(models),
             skipped,
             closing: AtomicBool::new(false),
+            budget,
+            in_use: Mutex::new(in_use),
         })
+    }
+
+    pub fn budget(&self) -> Budget {
+        self.budget
+    }
+
+    /// Estimated bytes held by the served models.
+    pub fn memory_in_use(&self) -> u64 {
+        *lock(&self.in_use)
+    }
+
+    /// Whether a model of `needed` bytes fits beside the ones served now (nothing reserved).
+    pub fn admits(&self, needed: u64) -> Result<(), OverBudget> {
+        self.budget.admits(needed, self.memory_in_use())
+    }
+
+    /// Reserves `needed` bytes for a model about to be served.
+    fn reserve(&self, needed: u64) -> Result<(), OverBudget> {
+        let mut in_use = lock(&self.in_use);
+        self.budget.admits(needed, *in_use)?;
+        *in_use += needed;
+        Ok(())
+    }
+
+    fn release(&self, bytes: u64) {
+        let mut in_use = lock(&self.in_use);
+        *in_use = in_use.saturating_sub(bytes);
     }
 
     pub fn dir(&self) -> &Path {
@@ -316,8 +364,31 @@ impl Registry {
         Ok(entry)
     }
 
-    /// Stores a model file from elsewhere under a new id, ready at once.
-    pub fn import_model(&self, model: Model, name: Option<String>) -> io::Result<Arc<ModelEntry>> {
+    /// Stores a model file from elsewhere under a new id, ready at once, if it fits the
+    /// memory budget (`Ok(Err)` otherwise, nothing written).
+    pub fn import_model(
+        &self,
+        model: Model,
+        name: Option<String>,
+    ) -> io::Result<Result<Arc<ModelEntry>, OverBudget>> {
+        let bytes_needed = Counts::of_model(&model).bytes();
+        if let Err(e) = self.reserve(bytes_needed) {
+            return Ok(Err(e));
+        }
+        let stored = self.store_imported(model, name);
+        match stored {
+            Ok(entry) => {
+                entry.memory_bytes.store(bytes_needed, Ordering::Relaxed);
+                Ok(Ok(entry))
+            }
+            Err(e) => {
+                self.release(bytes_needed);
+                Err(e)
+            }
+        }
+    }
+
+    fn store_imported(&self, model: Model, name: Option<String>) -> io::Result<Arc<ModelEntry>> {
         let id = files::new_id("m-");
         let record = ModelRecord::new(
             id.clone(),
@@ -362,6 +433,7 @@ impl Registry {
         remove(&self.record_path(id))?;
         remove(&self.model_path(id))?;
         entry.deleted.store(true, Ordering::Relaxed);
+        self.release(entry.memory_bytes.swap(0, Ordering::Relaxed));
         drop(writing);
         write(&self.models).remove(id);
         Ok(true)
@@ -395,20 +467,32 @@ impl Registry {
 
     /// Stores a finished fit: the model file (before any lock), then, if the model is still
     /// wanted, the record as `ready`. Returns `false` when the model was deleted or the
-    /// registry is closing, and leaves no model file behind then.
+    /// registry is closing, and leaves no model file behind then. A model that would not read
+    /// back from its file ([`Model::into_stored`]) or does not fit the memory budget is an
+    /// error (the fit fails with it), and nothing is written.
     pub fn finish_fit(&self, entry: &ModelEntry, model: Model) -> io::Result<bool> {
         let unwanted = || entry.is_deleted() || self.closing.load(Ordering::Relaxed);
         if unwanted() {
             return Ok(false);
         }
+        let needed = Counts::of_model(&model).bytes();
+        self.budget
+            .admits(needed, self.memory_in_use())
+            .map_err(io::Error::other)?;
+        let (bytes, model) = model.into_stored().map_err(io::Error::other)?;
+        self.reserve(needed).map_err(io::Error::other)?;
         let path = self.model_path(&entry.id());
-        let bytes = serde_json::to_vec(&model).map_err(io::Error::other)?;
-        write_atomic(&path, &bytes)?;
+        let stored = write_atomic(&path, &bytes);
         drop(bytes);
+        if let Err(e) = stored {
+            self.release(needed);
+            return Err(e);
+        }
         let ready = Arc::new(ReadyModel::new(model));
         let _writing = lock(&entry.writing);
         if unwanted() {
             // Deleted or interrupted while the file was written: it must not be served.
+            self.release(needed);
             remove(&path)?;
             return Ok(false);
         }
@@ -416,8 +500,12 @@ impl Registry {
         next.status = Status::Ready;
         next.error = None;
         next.updated_at = now();
-        self.write_record(&next)?;
+        if let Err(e) = self.write_record(&next) {
+            self.release(needed);
+            return Err(e);
+        }
         *write(&entry.ready) = Some(ready);
+        entry.memory_bytes.store(needed, Ordering::Relaxed);
         entry.set_progress(1.0);
         *lock(&entry.record) = next;
         Ok(true)
@@ -512,7 +600,14 @@ fn load_sets(
 fn load_models(
     dir: &Path,
     skipped: &mut Vec<SkippedFile>,
+    budget: Budget,
+    in_use: &mut u64,
 ) -> io::Result<BTreeMap<String, Arc<ModelEntry>>> {
+    let mut load = |path: &Path| {
+        let (model, bytes) = read_model_within(path, budget, *in_use)?;
+        *in_use += bytes;
+        Ok::<_, String>((model, bytes))
+    };
     let mut records = BTreeMap::new();
     let mut model_files = BTreeMap::new();
     for entry in fs::read_dir(dir)? {
@@ -576,8 +671,8 @@ fn load_models(
         };
         let mut ready = None;
         match record.status {
-            Status::Ready => match model_files.get(id).map(|p| read_model(p)) {
-                Some(Ok(model)) => ready = Some(Arc::new(ReadyModel::new(model))),
+            Status::Ready => match model_files.get(id).map(|p| load(p)) {
+                Some(Ok(loaded)) => ready = Some(loaded),
                 Some(Err(error)) => {
                     skipped.push(SkippedFile {
                         file: format!("{id}{MODEL_SUFFIX}"),
@@ -594,9 +689,9 @@ fn load_models(
             Status::Queued | Status::Fitting => {
                 // A complete model file means the fit finished and only its record update was
                 // lost (the file is written first, atomically): it is ready.
-                match model_files.get(id).map(|p| read_model(p)) {
-                    Some(Ok(model)) => {
-                        ready = Some(Arc::new(ReadyModel::new(model)));
+                match model_files.get(id).map(|p| load(p)) {
+                    Some(Ok(loaded)) => {
+                        ready = Some(loaded);
                         record.status = Status::Ready;
                         record.error = None;
                     }
@@ -607,21 +702,25 @@ fn load_models(
                 }
                 record.updated_at = now();
                 let bytes = serde_json::to_vec_pretty(&record).map_err(io::Error::other)?;
-                write_atomic(path, &bytes)?;
+                if let Err(error) = write_atomic(path, &bytes) {
+                    // A read-only directory: the status holds in memory until a restart.
+                    tracing::warn!(file = %file_name(path), %error, "record not updated");
+                }
             }
             Status::Failed | Status::Interrupted => {}
         }
         if record.status == Status::Failed && ready.is_none() {
             tracing::warn!(model = %id, error = ?record.error, "model not ready");
         }
-        models.insert(id.clone(), Arc::new(ModelEntry::new(record, ready)));
+        models.insert(id.clone(), served_entry(record, ready));
     }
     for (id, path) in &model_files {
         if records.contains_key(id) {
             continue;
         }
-        match read_model(path) {
-            Ok(model) => {
+        match load(path) {
+            Ok(loaded) => {
+                let model = &loaded.0.model;
                 let record = ModelRecord::new(
                     id.clone(),
                     model.name.clone(),
@@ -630,8 +729,7 @@ fn load_models(
                     modified(path),
                     model.options.clone(),
                 );
-                let ready = Arc::new(ReadyModel::new(model));
-                models.insert(id.clone(), Arc::new(ModelEntry::new(record, Some(ready))));
+                models.insert(id.clone(), served_entry(record, Some(loaded)));
             }
             Err(error) => {
                 tracing::warn!(file = %file_name(path), %error, "model file not loaded");
@@ -643,6 +741,38 @@ fn load_models(
         }
     }
     Ok(models)
+}
+
+/// An entry serving `ready` (a loaded model and its estimated bytes), if any.
+fn served_entry(record: ModelRecord, ready: Option<(ReadyModel, u64)>) -> Arc<ModelEntry> {
+    let (ready, bytes) = match ready {
+        Some((model, bytes)) => (Some(Arc::new(model)), bytes),
+        None => (None, 0),
+    };
+    let entry = ModelEntry::new(record, ready);
+    entry.memory_bytes.store(bytes, Ordering::Relaxed);
+    Arc::new(entry)
+}
+
+/// Reads a model file and builds it for serving, if its declared sizes fit `budget` beside
+/// `in_use` bytes (checked before anything is built); returns it with its estimated bytes.
+pub fn read_model_within(
+    path: &Path,
+    budget: Budget,
+    in_use: u64,
+) -> Result<(ReadyModel, u64), String> {
+    let bytes = fs::read(path).map_err(|e| e.to_string())?;
+    let needed = Counts::from_json(&bytes)
+        .map_err(|e| format!("model file is not valid: {e}"))?
+        .bytes();
+    budget
+        .admits(needed, in_use)
+        .map_err(|e| format!("not loaded: {e}"))?;
+    let model = Model::from_json(&bytes).map_err(|e| e.to_string())?;
+    drop(bytes);
+    model.check().map_err(|e| e.to_string())?;
+    let needed = Counts::of_model(&model).bytes();
+    Ok((ReadyModel::new(model), needed))
 }
 
 /// Reads and checks a model file.

@@ -15,6 +15,7 @@ use crate::classify::DecisionParams;
 use crate::evaluate::calibrate::Calibration;
 use crate::gp::{Hyperparameters, OUTPUTS};
 use crate::model::ReadyModel;
+use crate::model::memory::{Counts, OverBudget};
 use crate::model::{Model, ModelError, ModelOptions, PoseSpread};
 use crate::server::fits::{FitJob, QueueFull};
 use crate::server::problem::{Kind, Problem};
@@ -39,6 +40,9 @@ pub struct ModelResource {
     pub decision: Option<DecisionParams>,
     pub calibration: Option<Calibration>,
     pub fit_seconds: Option<f64>,
+    /// Estimated resident bytes of the served model ([`crate::model::memory`]); 0 when not
+    /// ready.
+    pub memory_bytes: u64,
     pub conditions: Vec<ConditionResource>,
     pub links: ModelLinks,
 }
@@ -93,6 +97,7 @@ impl ModelResource {
             decision: model.map(|m| m.options.decision),
             calibration: model.and_then(|m| m.calibration.clone()),
             fit_seconds: model.map(|m| m.fit_seconds),
+            memory_bytes: entry.memory_bytes(),
             conditions: model.map_or_else(Vec::new, |m| {
                 m.conditions
                     .iter()
@@ -164,6 +169,14 @@ pub async fn create(
         })?;
     let name = request.name.unwrap_or_else(|| set.summary.name.clone());
     check_name(&name, "/name")?;
+    // The most the fit can keep, against the budget: a fit that cannot be served is not run.
+    let needed = Counts::for_fit(&set.set, &request.options.fit).bytes();
+    state.registry.admits(needed).map_err(|e| {
+        Problem::invalid_field(
+            "/options/fit/max_points".into(),
+            format!("{e}; lower max_points or fit fewer conditions"),
+        )
+    })?;
     let registry = state.registry.clone();
     let set_id = set.id.clone();
     let options = request.options;
@@ -274,6 +287,10 @@ pub async fn export(state: AppStateRef, Path(id): Path<String>) -> Result<Respon
     Ok(response)
 }
 
+fn over_budget(e: OverBudget) -> Problem {
+    Problem::new(StatusCode::PAYLOAD_TOO_LARGE, Kind::TooLarge, e.to_string())
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ImportQuery {
@@ -293,9 +310,15 @@ pub async fn import(
     if let Some(name) = &query.name {
         check_name(name, "?name")?;
     }
+    let registry = state.registry.clone();
     let model = compute(&state, move || {
+        // The declared sizes first: nothing is built for a model over the budget.
+        let needed = Counts::from_json(&bytes)?.bytes();
+        if let Err(e) = registry.admits(needed) {
+            return Ok(Err(e));
+        }
         let model = Model::from_json(&bytes)?;
-        Ok::<_, ModelError>(model)
+        Ok::<_, ModelError>(Ok(model))
     })
     .await?
     .map_err(|e| match e {
@@ -307,12 +330,15 @@ pub async fn import(
             Kind::InvalidModel,
             format!("not a model file: {other}"),
         ),
-    })?;
+    })?
+    .map_err(over_budget)?;
     model
         .check()
         .map_err(|e| Problem::invalid_field(e.pointer, e.message))?;
     let registry = state.registry.clone();
-    let entry = blocking(move || registry.import_model(model, query.name)).await?;
+    let entry = blocking(move || registry.import_model(model, query.name))
+        .await?
+        .map_err(over_budget)?;
     tracing::info!(model = %entry.id(), "model imported");
     let resource = ModelResource::of(&entry);
     let location = resource.links.self_.clone();
