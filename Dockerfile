@@ -14,9 +14,12 @@ RUN useradd --system --uid 10001 --home-dir /nonexistent --shell /usr/sbin/nolog
     && chown handover /models
 COPY --from=build /src/target/release/handover /usr/local/bin/handover
 COPY --chown=10001 models/demo.model.json /models/demo.model.json
+# A fixed mmap threshold returns the transient n x n build buffers of a loaded model to the
+# system (glibc's adaptive threshold keeps them: ~3x the estimate resident; SECURITY.md).
 ENV HANDOVER_ADDR=0.0.0.0:8080 \
     HANDOVER_MODELS_DIR=/models \
-    HANDOVER_LOG=info
+    HANDOVER_LOG=info \
+    MALLOC_MMAP_THRESHOLD_=131072
 USER 10001
 VOLUME ["/models"]
 EXPOSE 8080
