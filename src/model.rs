@@ -270,6 +270,12 @@ impl Model {
 
     /// Reads a model file, refusing other format versions before decoding the rest.
     pub fn from_json(bytes: &[u8]) -> Result<Self, ModelError> {
+        Self::check_version(bytes)?;
+        Ok(serde_json::from_slice(bytes)?)
+    }
+
+    /// Refuses a model file of another format version (reads only `format_version`).
+    pub fn check_version(bytes: &[u8]) -> Result<(), ModelError> {
         #[derive(Deserialize)]
         struct Header {
             format_version: u32,
@@ -280,7 +286,7 @@ impl Model {
                 found: header.format_version,
             });
         }
-        Ok(serde_json::from_slice(bytes)?)
+        Ok(())
     }
 
     /// The model as it will be stored and served: its file, and the model read back from that

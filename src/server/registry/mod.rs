@@ -762,6 +762,7 @@ pub fn read_model_within(
     in_use: u64,
 ) -> Result<(ReadyModel, u64), String> {
     let bytes = fs::read(path).map_err(|e| e.to_string())?;
+    Model::check_version(&bytes).map_err(|e| e.to_string())?;
     let needed = Counts::from_json(&bytes)
         .map_err(|e| format!("model file is not valid: {e}"))?
         .bytes();

@@ -312,7 +312,8 @@ pub async fn import(
     }
     let registry = state.registry.clone();
     let model = compute(&state, move || {
-        // The declared sizes first: nothing is built for a model over the budget.
+        // The version, then the declared sizes: nothing is built for a model over the budget.
+        Model::check_version(&bytes)?;
         let needed = Counts::from_json(&bytes)?.bytes();
         if let Err(e) = registry.admits(needed) {
             return Ok(Err(e));
