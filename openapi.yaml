@@ -80,6 +80,8 @@ paths:
       summary: Liveness
       description: The process answers.
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '200':
           description: The process is alive.
           headers:
@@ -103,6 +105,8 @@ paths:
         The registry is loaded: counts of models by status and of training sets, and the files
         of the models directory that were not loaded at start-up.
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '200':
           description: Ready.
           headers:
@@ -127,6 +131,8 @@ paths:
         requests by method, route template and status, request time, fit queue and fit
         outcomes, models by status, samples classified.
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '200':
@@ -150,6 +156,8 @@ paths:
       summary: This contract
       description: This OpenAPI document, as built into the server.
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '200':
           description: The OpenAPI document.
           headers:
@@ -187,6 +195,8 @@ paths:
             schema:
               $ref: '#/components/schemas/TrainingSetCsv'
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '201':
@@ -217,6 +227,8 @@ paths:
       operationId: listTrainingSets
       summary: List training sets
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '200':
@@ -241,6 +253,8 @@ paths:
       operationId: getTrainingSet
       summary: Get a training set
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '200':
@@ -264,6 +278,8 @@ paths:
       summary: Delete a training set
       description: Models fitted from it are kept.
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '204':
@@ -294,6 +310,8 @@ paths:
       summary: One trajectory's samples
       description: What a replay client streams (the `/view` page does).
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '200':
@@ -330,6 +348,8 @@ paths:
             schema:
               $ref: '#/components/schemas/CreateModel'
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '202':
@@ -367,6 +387,8 @@ paths:
       operationId: listModels
       summary: List models
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '200':
@@ -401,6 +423,8 @@ paths:
             schema:
               $ref: '#/components/schemas/ModelFile'
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '201':
@@ -436,6 +460,8 @@ paths:
       summary: Get a model
       description: The model resource in any status; poll it while a fit is `queued` or `fitting`.
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '200':
@@ -459,6 +485,8 @@ paths:
       summary: Delete a model
       description: A running fit's result is discarded.
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '204':
@@ -482,6 +510,8 @@ paths:
       summary: Export a ready model
       description: The model file as stored, for `POST /v1/models/import` elsewhere.
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '200':
@@ -537,6 +567,8 @@ paths:
             schema:
               $ref: '#/components/schemas/TrainingSetCsv'
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '200':
@@ -584,6 +616,8 @@ paths:
             schema:
               $ref: '#/components/schemas/PredictRequest'
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '200':
@@ -674,6 +708,8 @@ paths:
         - $ref: '#/components/parameters/Window'
         - $ref: '#/components/parameters/Sharpness'
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '101':
@@ -713,6 +749,8 @@ paths:
       summary: Open streaming sessions
       description: Every WebSocket session open on `/v1/models/{id}/stream`, with its watch link.
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '200':
@@ -756,6 +794,8 @@ paths:
         newest. When the session ends the watcher is closed with 1000. Text a watcher sends is
         ignored. Each watcher counts against `HANDOVER_MAX_SESSIONS`.
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '401':
           $ref: '#/components/responses/Unauthorized'
         '101':
@@ -798,6 +838,8 @@ paths:
       security:
         - {}
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '200':
           description: The page.
           headers:
@@ -820,6 +862,8 @@ paths:
       security:
         - {}
       responses:
+        '403':
+          $ref: '#/components/responses/Forbidden'
         '200':
           description: The script.
           headers:
@@ -949,6 +993,15 @@ components:
         type: string
 
   responses:
+    Forbidden:
+      description: >
+        The `Host` is not one this server answers (`HANDOVER_ALLOWED_HOSTS`), or a WebSocket
+        upgrade's `Origin` is neither this server's own origin nor one of
+        `HANDOVER_CORS_ORIGINS` (`forbidden`).
+      content:
+        application/problem+json:
+          schema:
+            $ref: '#/components/schemas/Problem'
     Unauthorized:
       description: >
         Authentication is configured and the request carries no valid `Authorization: Bearer`
@@ -1074,6 +1127,7 @@ components:
         | `timeout` | 408 | the request took longer than the request timeout |
         | `fit-queue-full` | 429 | the fit queue is full |
         | `unauthorized` | 401 | no valid bearer token where one is required |
+        | `forbidden` | 403 | a `Host` not answered, or a WebSocket `Origin` not allowed |
         | `websocket-required` | 426 | a plain request to a WebSocket route |
         | `too-many-sessions` | 503 | the server holds its limit of streaming sessions and watchers |
         | `internal` | 500 | an internal error |
@@ -1094,6 +1148,7 @@ components:
             - urn:handover:problem:unsupported-media-type
             - urn:handover:problem:not-found
             - urn:handover:problem:unauthorized
+            - urn:handover:problem:forbidden
             - urn:handover:problem:websocket-required
             - urn:handover:problem:too-many-sessions
             - urn:handover:problem:no-route

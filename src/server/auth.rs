@@ -69,7 +69,11 @@ impl Auth {
         if !self.enabled() {
             return false;
         }
-        let read = matches!(*method, Method::GET | Method::HEAD | Method::OPTIONS);
+        // A CORS preflight carries no credentials by design and reads nothing.
+        if *method == Method::OPTIONS {
+            return false;
+        }
+        let read = matches!(*method, Method::GET | Method::HEAD);
         if !read {
             return true;
         }
@@ -101,7 +105,12 @@ fn take_query_token(uri: &Uri) -> (Option<String>, Option<Uri>) {
         .split('&')
         .filter(|kv| match kv.strip_prefix("access_token=") {
             Some(t) => {
-                token = Some(t.to_string());
+                // Percent-decoded like any query value (`+` is a space in a form query).
+                let decoded: String = form_urlencoded::parse(format!("t={t}").as_bytes())
+                    .next()
+                    .map(|(_, v)| v.into_owned())
+                    .unwrap_or_default();
+                token = Some(decoded);
                 false
             }
             None => true,
@@ -208,6 +217,10 @@ mod tests {
             take_query_token(&uri).1.expect("uri").to_string(),
             "/v1/models/m/stream"
         );
+        let uri: Uri = "/v1/models/m/stream?access_token=a%2Bb%3D%26c+d"
+            .parse()
+            .expect("uri");
+        assert_eq!(take_query_token(&uri).0.as_deref(), Some("a+b=&c d"));
         let uri: Uri = "/v1/models/m/stream?theta_nom=0.8".parse().expect("uri");
         assert_eq!(take_query_token(&uri), (None, None));
     }

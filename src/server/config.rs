@@ -69,9 +69,45 @@ pub struct Config {
     /// Evaluations and predictions computed at the same time; others wait their turn.
     #[arg(long, env = "HANDOVER_COMPUTE_SLOTS", default_value = "2", value_parser = at_least_one)]
     pub compute_slots: usize,
-    /// Origins allowed to call the API from a browser (comma-separated); none by default.
+    /// Origins allowed to call the API from a browser and to open WebSockets from a page
+    /// (comma-separated, e.g. `http://lab.example:3000`); none by default (a page served by
+    /// this server itself is always allowed). `*` alone allows every origin.
     #[arg(long, env = "HANDOVER_CORS_ORIGINS", value_delimiter = ',')]
     pub cors_origins: Vec<String>,
+    /// Plain-HTTP connections served at once; one more is closed as soon as it is accepted.
+    /// Streaming sessions (--max-sessions) come on top once upgraded.
+    #[arg(
+        long,
+        env = "HANDOVER_MAX_CONNECTIONS",
+        default_value = "4096",
+        value_parser = connection_count
+    )]
+    pub max_connections: usize,
+    /// Longest the server waits for a request head (first request or the next one on a kept-
+    /// alive connection), seconds; then the connection is closed.
+    #[arg(
+        long = "header-read-timeout-s",
+        env = "HANDOVER_HEADER_READ_TIMEOUT_S",
+        value_name = "SECONDS",
+        default_value = "10",
+        value_parser = seconds
+    )]
+    pub header_read_timeout: Duration,
+    /// A connection without a request in progress for this long (before its first request
+    /// or between two) is closed, seconds.
+    #[arg(
+        long = "keep-alive-timeout-s",
+        env = "HANDOVER_KEEP_ALIVE_TIMEOUT_S",
+        value_name = "SECONDS",
+        default_value = "5",
+        value_parser = seconds
+    )]
+    pub keep_alive_timeout: Duration,
+    /// `Host` values answered (comma-separated `host` or `host:port`; `*` for any); others
+    /// get 403. Default: the bound address, `localhost`, `127.0.0.1` and `[::1]`, with or
+    /// without the port; any host when bound to 0.0.0.0 or [::].
+    #[arg(long, env = "HANDOVER_ALLOWED_HOSTS", value_delimiter = ',')]
+    pub allowed_hosts: Vec<String>,
     /// Streaming sessions and watchers open at once; more get 503 before the upgrade.
     #[arg(long, env = "HANDOVER_MAX_SESSIONS", default_value = "1024")]
     pub max_sessions: usize,
@@ -161,6 +197,14 @@ fn at_least_one(s: &str) -> Result<usize, String> {
     }
 }
 
+fn connection_count(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if (1..=1_000_000).contains(&n) => Ok(n),
+        Ok(_) => Err("must be between 1 and 1000000".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 fn seconds(s: &str) -> Result<Duration, String> {
     match s.parse::<f64>() {
         Ok(x) if x.is_finite() && x > 0.0 && x <= 1e9 => Ok(Duration::from_secs_f64(x)),
@@ -179,6 +223,13 @@ impl Config {
         if let Some(path) = self.api_token_file.take() {
             let tokens = crate::server::auth::read_token_file(&path)
                 .map_err(|e| format!("--api-token-file {}: {e}", path.display()))?;
+            if tokens.is_empty() {
+                // An empty file must not quietly turn authentication off.
+                return Err(format!(
+                    "--api-token-file {}: the file has no token (only blank lines or # comments)",
+                    path.display()
+                ));
+            }
             self.api_tokens.extend(tokens.into_iter().map(Secret));
         }
         let min = crate::server::auth::MIN_TOKEN_LEN;
@@ -188,6 +239,18 @@ impl Config {
                 short + 1,
                 self.api_tokens.len(),
             ));
+        }
+        if let Some(bad) = self
+            .cors_origins
+            .iter()
+            .find(|o| axum::http::HeaderValue::from_str(o).is_err() || o.trim().is_empty())
+        {
+            return Err(format!("--cors-origins: {bad:?} is not an origin"));
+        }
+        if self.cors_origins.len() > 1 && self.cors_origins.iter().any(|o| o == "*") {
+            return Err(
+                "--cors-origins: `*` allows every origin and cannot be combined with others".into(),
+            );
         }
         if self.auth_reads && self.api_tokens.is_empty() {
             return Err("--auth-reads needs --api-token or --api-token-file".into());
@@ -225,8 +288,11 @@ mod tests {
         assert_eq!(c.max_body_bytes, 64 * 1024 * 1024);
         assert_eq!(c.request_timeout, Duration::from_secs(120));
         assert_eq!(c.compute_slots, 2);
-        assert!(c.cors_origins.is_empty());
+        assert!(c.cors_origins.is_empty() && c.allowed_hosts.is_empty());
         assert_eq!(c.max_sessions, 1024);
+        assert_eq!(c.max_connections, 4096);
+        assert_eq!(c.header_read_timeout, Duration::from_secs(10));
+        assert_eq!(c.keep_alive_timeout, Duration::from_secs(5));
         assert_eq!(c.session_idle_timeout, Duration::from_secs(30));
         assert_eq!(c.prediction_refresh_steps, 24);
         assert_eq!(c.max_messages_per_s, 1000);
@@ -255,7 +321,12 @@ mod tests {
             let e = parse(&[flag, "0"]).expect_err(flag).to_string();
             assert!(e.contains("must be at least 1"), "{e}");
         }
-        for flag in ["--request-timeout-s", "--session-idle-timeout-s"] {
+        for flag in [
+            "--request-timeout-s",
+            "--session-idle-timeout-s",
+            "--header-read-timeout-s",
+            "--keep-alive-timeout-s",
+        ] {
             for bad in ["0", "-1", "NaN", "inf"] {
                 let arg = format!("{flag}={bad}");
                 let e = parse(&[&arg]).expect_err(bad).to_string();

@@ -6,6 +6,8 @@
 //! - [`routes`]: the route table and handlers, one file per resource (the WebSocket upgrades
 //!   for streaming sessions and watchers in `routes::stream`; the sessions themselves are
 //!   [`crate::session`]).
+//! - [`connections`]: the accept loop: connection limit, header-read and keep-alive timeouts.
+//! - [`guard`]: `Host` and WebSocket `Origin` checks, 413 for an announced over-limit body.
 //! - [`auth`]: optional bearer tokens.
 //! - [`drain`]: unread request bodies are read before the answer goes out.
 //! - [`problem`]: RFC 9457 error bodies.
@@ -17,8 +19,10 @@
 
 pub mod auth;
 pub mod config;
+pub mod connections;
 pub mod drain;
 pub mod fits;
+pub mod guard;
 pub mod metrics;
 pub mod problem;
 pub mod registry;
@@ -52,6 +56,8 @@ pub struct AppState {
     /// Permits for session rollouts (`Config::rollout_slots`).
     pub rollouts: Arc<Semaphore>,
     pub auth: auth::Auth,
+    /// `Host` values answered ([`Config::allowed_hosts`] resolved against the bound address).
+    pub allowed_hosts: guard::AllowedHosts,
     /// Open streaming sessions, for `GET /v1/sessions` and watchers.
     pub live: Arc<crate::session::live::LiveSessions>,
     /// Turns true at shutdown; open sessions close with 1001.
@@ -92,6 +98,23 @@ pub struct Server {
 impl Server {
     /// Loads the registry and binds the address (port 0 picks a free port).
     pub async fn bind(config: Config) -> io::Result<Self> {
+        match connections::raise_open_file_limit() {
+            Ok(open_files) => {
+                // Each connection or session is one descriptor; the registry and the runtime
+                // need a few more.
+                let needed = (config.max_connections + config.max_sessions + 256) as u64;
+                if open_files < needed {
+                    tracing::warn!(
+                        open_files,
+                        needed,
+                        "the open-file limit is below --max-connections + --max-sessions + 256"
+                    );
+                } else {
+                    tracing::info!(open_files, "open-file limit");
+                }
+            }
+            Err(e) => tracing::warn!(error = %e, "cannot read or raise the open-file limit"),
+        }
         let dir = config.models_dir.clone();
         let limits = config.limits.limits();
         let registry = tokio::task::spawn_blocking(move || Registry::open(dir, &limits))
@@ -109,6 +132,8 @@ impl Server {
             metrics.clone(),
         );
         let listener = TcpListener::bind(config.addr).await?;
+        let allowed_hosts = guard::AllowedHosts::new(&config.allowed_hosts, listener.local_addr()?)
+            .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e))?;
         let compute = Semaphore::new(config.compute_slots.max(1));
         let sessions = Arc::new(Semaphore::new(config.max_sessions));
         let rollouts = Arc::new(Semaphore::new(config.rollout_slots.max(1)));
@@ -124,6 +149,7 @@ impl Server {
                 sessions,
                 rollouts,
                 auth,
+                allowed_hosts,
                 live: Arc::default(),
                 shutdown,
             }),
@@ -150,18 +176,7 @@ impl Server {
             shutdown.await;
             state.shutdown.send_replace(true);
         };
-        // Small frames at 240 Hz: Nagle's algorithm would hold replies back.
-        let listener = axum::serve::ListenerExt::tap_io(self.listener, |tcp| {
-            if let Err(e) = tcp.set_nodelay(true) {
-                tracing::debug!(error = %e, "cannot set TCP_NODELAY");
-            }
-        });
-        axum::serve(
-            listener,
-            app.into_make_service_with_connect_info::<SocketAddr>(),
-        )
-        .with_graceful_shutdown(shutdown)
-        .await?;
+        connections::serve(self.listener, app, &self.state.config, shutdown).await?;
         self.state.wait_for_sessions(SESSION_CLOSE_WAIT).await;
         let registry = self.state.registry.clone();
         let marked = tokio::task::spawn_blocking(move || registry.close())

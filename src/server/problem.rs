@@ -47,6 +47,7 @@ pub enum Kind {
     UnsupportedMediaType,
     NotFound,
     Unauthorized,
+    Forbidden,
     WebsocketRequired,
     TooManySessions,
     NoRoute,
@@ -60,7 +61,7 @@ pub enum Kind {
 }
 
 impl Kind {
-    pub const ALL: [Kind; 20] = [
+    pub const ALL: [Kind; 21] = [
         Kind::Validation,
         Kind::MalformedJson,
         Kind::MalformedCsv,
@@ -71,6 +72,7 @@ impl Kind {
         Kind::UnsupportedMediaType,
         Kind::NotFound,
         Kind::Unauthorized,
+        Kind::Forbidden,
         Kind::WebsocketRequired,
         Kind::TooManySessions,
         Kind::NoRoute,
@@ -95,6 +97,7 @@ impl Kind {
             Kind::UnsupportedMediaType => "unsupported-media-type",
             Kind::NotFound => "not-found",
             Kind::Unauthorized => "unauthorized",
+            Kind::Forbidden => "forbidden",
             Kind::WebsocketRequired => "websocket-required",
             Kind::TooManySessions => "too-many-sessions",
             Kind::NoRoute => "no-route",

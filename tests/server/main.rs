@@ -3,6 +3,7 @@
 //! ([`support::Spec::check`]).
 
 mod auth;
+mod boundary;
 mod contract;
 mod crash;
 mod errors;

@@ -141,8 +141,13 @@ pub fn router(state: Arc<AppState>) -> Router {
             .iter()
             .filter_map(|o| HeaderValue::from_str(o).ok())
             .collect();
+        let allow = if config.cors_origins.iter().any(|o| o == "*") {
+            AllowOrigin::any()
+        } else {
+            AllowOrigin::list(origins)
+        };
         CorsLayer::new()
-            .allow_origin(AllowOrigin::list(origins))
+            .allow_origin(allow)
             .allow_methods([Method::GET, Method::POST, Method::DELETE])
             .allow_headers([header::CONTENT_TYPE, header::AUTHORIZATION])
     });
@@ -164,16 +169,23 @@ pub fn router(state: Arc<AppState>) -> Router {
         }))
         // Inside compression, which would encode the body it rewrites; outside panic catching.
         .layer(middleware::from_fn(crate::server::problem::log_server_errors))
-        .layer(ServiceBuilder::new().option_layer(cors))
         .layer(CompressionLayer::new())
         .layer(middleware::from_fn_with_state(
             state.clone(),
             crate::server::auth::require,
         ))
+        // Outside authentication: preflights are answered without a token, and a browser can
+        // read a 401.
+        .layer(ServiceBuilder::new().option_layer(cors))
         .layer(middleware::map_response(problem_fallback))
         .layer(middleware::from_fn_with_state(
             state.clone(),
             crate::server::drain::unread_bodies,
+        ))
+        // Before anything reads the body or looks at a token.
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            crate::server::guard::check,
         ))
         .layer(middleware::from_fn_with_state(state.clone(), track))
         .layer(PropagateRequestIdLayer::x_request_id())

@@ -56,18 +56,11 @@ pub struct UploadQuery {
     pub name: Option<String>,
 }
 
-/// Longest name of a training set or model.
-pub const MAX_NAME_LEN: usize = 200;
-
-/// Checks a user-given name.
+/// Checks a user-given name of a training set or model: the rule of labels and trajectory ids
+/// ([`crate::dataset::check_name`], at most [`crate::dataset::MAX_NAME_BYTES`] bytes).
 pub fn check_name(name: &str, pointer: &str) -> Result<(), Problem> {
-    if name.is_empty() || name.len() > MAX_NAME_LEN || name.chars().any(char::is_control) {
-        return Err(Problem::invalid_field(
-            pointer.to_string(),
-            format!("a name has 1 to {MAX_NAME_LEN} characters, none of them control characters"),
-        ));
-    }
-    Ok(())
+    crate::dataset::check_name(name)
+        .map_err(|why| Problem::invalid_field(pointer.to_string(), format!("the name {why}")))
 }
 
 /// `POST /v1/training-sets`.
