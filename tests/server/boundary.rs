@@ -437,3 +437,32 @@ async fn the_query_token_is_percent_decoded() {
     assert_eq!(status, 401);
     server.stop().await;
 }
+
+#[tokio::test]
+async fn model_names_follow_the_rule_of_labels() {
+    let dir = tempfile::tempdir().expect("dir");
+    let server = TestServer::start(dir.path()).await;
+    let set = server.upload(&crate::support::small_set(3, 2, 3)).await;
+    for bad in ["   ".to_string(), "\u{7}bell".into(), "é".repeat(101)] {
+        let p = server
+            .post_json(
+                "/v1/models",
+                &serde_json::json!({
+                    "training_set": set,
+                    "name": bad,
+                    "options": crate::support::quick_options(),
+                }),
+            )
+            .await
+            .problem(422, "validation");
+        assert!(p.to_string().contains("/name"), "{bad:?}: {p}");
+    }
+    // Nothing was queued.
+    let models = server.get("/v1/models").await.json();
+    assert_eq!(
+        models["items"].as_array().map(Vec::len),
+        Some(0),
+        "{models}"
+    );
+    server.stop().await;
+}
