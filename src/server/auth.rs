@@ -6,7 +6,8 @@
 //! `/readyz`, `/openapi.yaml` and the `/view` page (probes, the contract and a page without
 //! data stay open). A WebSocket client that
 //! cannot set headers (a browser) may pass `?access_token=TOKEN` on the stream and watch routes; it is
-//! removed from the URI before anything else sees it. Tokens are compared in constant time
+//! removed from the URI before anything else sees it, percent-decoded. `OPTIONS` (CORS preflights)
+//! never needs a token. Tokens are compared in constant time
 //! (`subtle`) and never logged. A refusal is 401 problem+json with `WWW-Authenticate`.
 
 use std::sync::Arc;
