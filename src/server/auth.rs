@@ -6,7 +6,8 @@
 //! `/readyz`, `/openapi.yaml` and the `/view` page (probes, the contract and a page without
 //! data stay open). A WebSocket client that
 //! cannot set headers (a browser) may pass `?access_token=TOKEN` on the stream and watch routes; it is
-//! removed from the URI before anything else sees it. Tokens are compared in constant time
+//! removed from the URI before anything else sees it, percent-decoded. `OPTIONS` (CORS preflights)
+//! never needs a token. Tokens are compared in constant time
 //! (`subtle`) and never logged. A refusal is 401 problem+json with `WWW-Authenticate`.
 
 use std::sync::Arc;
@@ -69,7 +70,11 @@ impl Auth {
         if !self.enabled() {
             return false;
         }
-        let read = matches!(*method, Method::GET | Method::HEAD | Method::OPTIONS);
+        // A CORS preflight carries no credentials by design and reads nothing.
+        if *method == Method::OPTIONS {
+            return false;
+        }
+        let read = matches!(*method, Method::GET | Method::HEAD);
         if !read {
             return true;
         }
@@ -101,7 +106,12 @@ fn take_query_token(uri: &Uri) -> (Option<String>, Option<Uri>) {
         .split('&')
         .filter(|kv| match kv.strip_prefix("access_token=") {
             Some(t) => {
-                token = Some(t.to_string());
+                // Percent-decoded like any query value (`+` is a space in a form query).
+                let decoded: String = form_urlencoded::parse(format!("t={t}").as_bytes())
+                    .next()
+                    .map(|(_, v)| v.into_owned())
+                    .unwrap_or_default();
+                token = Some(decoded);
                 false
             }
             None => true,
@@ -208,6 +218,10 @@ mod tests {
             take_query_token(&uri).1.expect("uri").to_string(),
             "/v1/models/m/stream"
         );
+        let uri: Uri = "/v1/models/m/stream?access_token=a%2Bb%3D%26c+d"
+            .parse()
+            .expect("uri");
+        assert_eq!(take_query_token(&uri).0.as_deref(), Some("a+b=&c d"));
         let uri: Uri = "/v1/models/m/stream?theta_nom=0.8".parse().expect("uri");
         assert_eq!(take_query_token(&uri), (None, None));
     }
