@@ -782,6 +782,66 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
 
+  /rosbridge:
+    get:
+      tags: [inference]
+      operationId: rosbridge
+      summary: Stream poses and receive results over the rosbridge v2 protocol
+      description: |
+        A WebSocket speaking the rosbridge v2 protocol (JSON text frames with an `op` field), as
+        the `roslibpy` and `roslibjs` clients do; `handover serve --rosbridge-addr HOST:PORT`
+        (`HANDOVER_ROSBRIDGE_ADDR`) serves the same endpoint at `/` of a second listener, where
+        rosbridge clients connect by default (`ws://HOST:9090/`). Authentication as for the
+        stream route (bearer header, or `?access_token=`).
+
+        Topics, per ready model `{model}`: a client publishes `geometry_msgs/PoseStamped` on
+        `/handover/{model}/pose` (`t` is the header stamp `{sec, nanosec}`, ROS 1's
+        `{secs, nsecs}` accepted; the orientation is ROS's `{x, y, z, w}`) and `std_msgs/Empty`
+        on `/handover/{model}/reset` (a new trajectory), and subscribes to
+        `/handover/{model}/probabilities` (`handover_msgs/Probabilities`:
+        `{header, step, labels: [...], probabilities: [...], eliminated: [...]}`, one per
+        accepted pose), `/handover/{model}/events` (`handover_msgs/Event`: the stream's
+        `eliminated` / `nominated` frame with `type` renamed `kind` and a `header`) and
+        `/handover/{model}/prediction` (`nav_msgs/Path`: the rollout after nomination and at
+        each refresh, a `geometry_msgs/PoseStamped` per step). Every pose is validated as a
+        stream sample is.
+
+        Ops: `advertise`, `unadvertise` (ends the model's session), `publish` (advertises
+        implicitly), `subscribe`, `unsubscribe`; `set_level` is ignored and `call_service` is
+        answered with a failed `service_response`. A bad message is answered with
+        `{"op": "status", "level": "error", "id": "<the message's id>", "msg": "..."}` and the
+        connection goes on. Replies in flight when a topic is unsubscribed are dropped.
+
+        Limits: 64 topics (advertised plus subscribed) and 8 models per connection, messages up
+        to 1 MiB (close 1009), `HANDOVER_MAX_MESSAGES_PER_S` ops per second (close 4429), no
+        message for the session idle timeout closes with 4408 (a model's session that gets no pose
+        for that long ends quietly; the next pose starts a new trajectory), shutdown closes with
+        1001, binary frames with 1003. A connection counts once against `HANDOVER_MAX_SESSIONS`.
+      responses:
+        '401':
+          $ref: '#/components/responses/Unauthorized'
+        '101':
+          description: Switching to the WebSocket protocol (rosbridge v2).
+        '426':
+          description: Not a WebSocket upgrade request (`websocket-required`).
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          $ref: '#/components/responses/InternalError'
+        '503':
+          description: The server holds its limit of concurrent sessions and watchers (`too-many-sessions`); retry later.
+          headers:
+            Retry-After:
+              description: Seconds to wait before trying again.
+              schema:
+                type: integer
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+
   /view:
     get:
       tags: [view]

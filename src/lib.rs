@@ -22,6 +22,8 @@
 //!   observed motion.
 //! - [`session`]: one classified stream on a ready model, the streaming loop and its protocol,
 //!   the open sessions and their watchers; generic over the transport, no HTTP.
+//! - [`rosbridge`]: the rosbridge v2 protocol (ROS topics and messages) translated onto
+//!   streaming sessions, generic over the transport like [`session`].
 //! - [`server`]: the HTTP service: settings, route table and handlers (the WebSocket upgrades
 //!   included), registry on disk, fit workers, problems, metrics.
 //! - [`cli`]: the `handover` command line, one file per subcommand.
@@ -38,5 +40,6 @@ pub mod geometry;
 pub mod gp;
 pub mod model;
 pub mod predict;
+pub mod rosbridge;
 pub mod server;
 pub mod session;

@@ -2,7 +2,7 @@
 # The Python client's tests: a virtual environment in clients/python/.venv (or, where the
 # interpreter cannot make one, the interpreter's user site), the package with its test
 # dependencies from PyPI (numpy too, so the numpy tests run), then pytest against real
-# `handover serve` processes.
+# `handover serve` processes (roslibpy too, for the rosbridge tests).
 #
 # The server binary is $HANDOVER_BIN (relative paths from the repository's top folder),
 # default target/debug/handover, built here with cargo when it is missing.
@@ -32,5 +32,7 @@ fi
 # Not editable: the tests import the package as pip built and installed it.
 "${pip[@]}" --force-reinstall --no-deps "$here"
 "${pip[@]}" "$here[test,numpy]"
+# The rosbridge endpoint's tests use the real rosbridge client.
+"${pip[@]}" "roslibpy>=2,<3"
 cd "$here"
 exec "$python" -m pytest -p no:cacheprovider "$@"

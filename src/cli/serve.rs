@@ -51,6 +51,10 @@ impl Args {
                 skipped_files = registry.skipped().len(),
                 "listening"
             );
+            if let Some(rosbridge) = server.rosbridge_addr() {
+                let rosbridge = rosbridge.map_err(|source| CliError::Server { source })?;
+                tracing::info!(%rosbridge, "rosbridge listening");
+            }
             server
                 .run(shutdown_signal())
                 .await

@@ -5,7 +5,7 @@
 //! TOKEN`; with `HANDOVER_AUTH_READS` set, so do reads and streams, except `/healthz`,
 //! `/readyz`, `/openapi.yaml` and the `/view` page (probes, the contract and a page without
 //! data stay open). A WebSocket client that
-//! cannot set headers (a browser) may pass `?access_token=TOKEN` on the stream and watch routes; it is
+//! cannot set headers (a browser) may pass `?access_token=TOKEN` on the stream, watch and rosbridge routes; it is
 //! removed from the URI before anything else sees it. Tokens are compared in constant time
 //! (`subtle`) and never logged. A refusal is 401 problem+json with `WWW-Authenticate`.
 
@@ -127,7 +127,11 @@ pub async fn require(
     next: Next,
 ) -> Response {
     let path = request.uri().path();
-    let (query_token, stripped) = if path.ends_with("/stream") || path.ends_with("/watch") {
+    let websocket = path.ends_with("/stream")
+        || path.ends_with("/watch")
+        || path == "/rosbridge"
+        || path == "/";
+    let (query_token, stripped) = if websocket {
         take_query_token(request.uri())
     } else {
         (None, None)

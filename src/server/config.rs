@@ -44,6 +44,10 @@ pub struct Config {
     /// Address and port to listen on.
     #[arg(long, env = "HANDOVER_ADDR", default_value = Config::DEFAULT_ADDR)]
     pub addr: SocketAddr,
+    /// Also serve the rosbridge endpoint (`GET /rosbridge`) at the root path of this address,
+    /// where rosbridge clients connect by default (`ws://HOST:9090/`); off by default.
+    #[arg(long, env = "HANDOVER_ROSBRIDGE_ADDR")]
+    pub rosbridge_addr: Option<SocketAddr>,
     /// Directory of the model registry: model files, their records and uploaded training
     /// sets. Created if missing; every valid model in it is loaded at start-up.
     #[arg(long, env = "HANDOVER_MODELS_DIR", default_value = "models")]

@@ -31,7 +31,7 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
-use tokio::net::TcpListener;
+use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::Semaphore;
 
 pub use config::Config;
@@ -87,6 +87,8 @@ impl AppState {
 pub struct Server {
     state: Arc<AppState>,
     listener: TcpListener,
+    /// `--rosbridge-addr`: the rosbridge endpoint at `/`.
+    rosbridge: Option<TcpListener>,
 }
 
 impl Server {
@@ -109,6 +111,10 @@ impl Server {
             metrics.clone(),
         );
         let listener = TcpListener::bind(config.addr).await?;
+        let rosbridge = match config.rosbridge_addr {
+            Some(addr) => Some(TcpListener::bind(addr).await?),
+            None => None,
+        };
         let compute = Semaphore::new(config.compute_slots.max(1));
         let sessions = Arc::new(Semaphore::new(config.max_sessions));
         let rollouts = Arc::new(Semaphore::new(config.rollout_slots.max(1)));
@@ -128,11 +134,17 @@ impl Server {
                 shutdown,
             }),
             listener,
+            rosbridge,
         })
     }
 
     pub fn local_addr(&self) -> io::Result<SocketAddr> {
         self.listener.local_addr()
+    }
+
+    /// The `--rosbridge-addr` listener's address, when there is one.
+    pub fn rosbridge_addr(&self) -> Option<io::Result<SocketAddr>> {
+        self.rosbridge.as_ref().map(TcpListener::local_addr)
     }
 
     pub fn state(&self) -> &Arc<AppState> {
@@ -150,18 +162,30 @@ impl Server {
             shutdown.await;
             state.shutdown.send_replace(true);
         };
-        // Small frames at 240 Hz: Nagle's algorithm would hold replies back.
-        let listener = axum::serve::ListenerExt::tap_io(self.listener, |tcp| {
-            if let Err(e) = tcp.set_nodelay(true) {
-                tracing::debug!(error = %e, "cannot set TCP_NODELAY");
-            }
+        let rosbridge = self.rosbridge.map(|listener| {
+            let app = routes::rosbridge_router(self.state.clone());
+            let mut stop = self.state.shutdown.subscribe();
+            let stopped = async move {
+                let _ = stop.wait_for(|&stop| stop).await;
+            };
+            tokio::spawn(
+                axum::serve(
+                    no_delay(listener),
+                    app.into_make_service_with_connect_info::<SocketAddr>(),
+                )
+                .with_graceful_shutdown(stopped)
+                .into_future(),
+            )
         });
         axum::serve(
-            listener,
+            no_delay(self.listener),
             app.into_make_service_with_connect_info::<SocketAddr>(),
         )
         .with_graceful_shutdown(shutdown)
         .await?;
+        if let Some(rosbridge) = rosbridge {
+            rosbridge.await.map_err(io::Error::other)??;
+        }
         self.state.wait_for_sessions(SESSION_CLOSE_WAIT).await;
         let registry = self.state.registry.clone();
         let marked = tokio::task::spawn_blocking(move || registry.close())
@@ -173,6 +197,16 @@ impl Server {
         tracing::info!("stopped");
         Ok(())
     }
+}
+
+/// Small frames at 240 Hz: Nagle's algorithm would hold replies back.
+fn no_delay(listener: TcpListener) -> axum::serve::TapIo<TcpListener, fn(&mut TcpStream)> {
+    fn set(tcp: &mut TcpStream) {
+        if let Err(e) = tcp.set_nodelay(true) {
+            tracing::debug!(error = %e, "cannot set TCP_NODELAY");
+        }
+    }
+    axum::serve::ListenerExt::tap_io(listener, set as fn(&mut TcpStream))
 }
 
 /// Completes on SIGINT (Ctrl-C) or SIGTERM.

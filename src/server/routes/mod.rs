@@ -8,6 +8,7 @@
 pub mod models;
 pub mod ops;
 pub mod predict;
+pub mod rosbridge;
 pub mod stream;
 pub mod training_sets;
 
@@ -113,6 +114,7 @@ pub fn table() -> Vec<Route> {
         get("/v1/models/{id}/stream", stream::handler),
         get("/v1/sessions", stream::list),
         get("/v1/sessions/{id}/watch", stream::watch),
+        get("/rosbridge", rosbridge::handler),
         get("/view", crate::server::view::page),
         get("/view/view.js", crate::server::view::script),
     ]
@@ -120,10 +122,20 @@ pub fn table() -> Vec<Route> {
 
 /// The application with its middleware.
 pub fn router(state: Arc<AppState>) -> Router {
+    with_middleware(state, table())
+}
+
+/// The `--rosbridge-addr` listener's application: the rosbridge endpoint at `/`, where
+/// rosbridge clients connect by default, with the same middleware (authentication included).
+pub fn rosbridge_router(state: Arc<AppState>) -> Router {
+    with_middleware(state, vec![get("/", rosbridge::handler)])
+}
+
+fn with_middleware(state: Arc<AppState>, table: Vec<Route>) -> Router {
     // One method router per path, merged from the table's rows of that path.
     let mut paths: std::collections::BTreeMap<&str, MethodRouter<Arc<AppState>>> =
         std::collections::BTreeMap::new();
-    for route in table() {
+    for route in table {
         let merged = match paths.remove(route.path) {
             None => route.handler,
             Some(existing) => existing.merge(route.handler),

@@ -74,11 +74,11 @@ pub async fn handler(
         }))
 }
 
-type UpgradeRequest =
+pub(super) type UpgradeRequest =
     Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>;
 
 /// 426 for a request that is not a WebSocket upgrade.
-fn require_upgrade(upgrade: UpgradeRequest) -> Result<WebSocketUpgrade, Problem> {
+pub(super) fn require_upgrade(upgrade: UpgradeRequest) -> Result<WebSocketUpgrade, Problem> {
     upgrade.map_err(|e| {
         Problem::new(
             StatusCode::UPGRADE_REQUIRED,
@@ -89,7 +89,7 @@ fn require_upgrade(upgrade: UpgradeRequest) -> Result<WebSocketUpgrade, Problem>
 }
 
 /// One of the `HANDOVER_MAX_SESSIONS` permits (sessions and watchers), or the 503 to answer.
-fn session_permit(state: &AppStateRef) -> Result<OwnedSemaphorePermit, Response> {
+pub(super) fn session_permit(state: &AppStateRef) -> Result<OwnedSemaphorePermit, Response> {
     state.sessions.clone().try_acquire_owned().map_err(|_| {
         let detail = format!(
             "the server holds its limit of {} sessions and watchers (HANDOVER_MAX_SESSIONS)",
@@ -110,7 +110,7 @@ fn session_permit(state: &AppStateRef) -> Result<OwnedSemaphorePermit, Response>
 }
 
 /// A socket as the loops take it: a stream of [`Inbound`] and a sink of [`Outbound`] frames.
-fn split(
+pub(super) fn split(
     socket: WebSocket,
 ) -> (
     impl Stream<Item = Inbound> + Unpin,
