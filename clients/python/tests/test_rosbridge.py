@@ -6,6 +6,8 @@ the predicted `nav_msgs/Path` received on the subscribed topics; bad messages an
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import math
 import threading
 import time
@@ -14,7 +16,7 @@ import pytest
 import roslibpy
 from websockets.sync.client import connect
 
-from conftest import free_port, trajectory
+from conftest import REPO, free_port, trajectory
 
 TOKEN = "rosbridge-test-token-0123456789"
 
@@ -137,3 +139,29 @@ def test_bad_messages_get_a_status_error_with_their_id(server, train_json) -> No
         ws.send(json.dumps({"op": "subscribe", "id": "s2", "topic": "/handover/demo/probabilities"}))
         ask_reply = ask({"op": "publish", "id": "p2", "topic": "/handover/demo/pose", "msg": pose_stamped(sample)})
         assert ask_reply["op"] == "publish" and ask_reply["msg"]["step"] == 1
+
+
+def from_ros_block() -> str:
+    readme = (REPO / "README.md").read_text()
+    section = readme.split("## From ROS\n", 1)[1].split("\n## ", 1)[0]
+    return section.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+def test_the_readme_ros_block_prints_what_it_documents(start_server) -> None:
+    block = from_ros_block()
+    expected = [
+        line.strip().removeprefix("# => ") for line in block.splitlines() if line.strip().startswith("# => ")
+    ]
+    assert len(expected) == 2, "the block documents its output"
+    assert "port=9090" in block
+    port = free_port()
+    start_server("--rosbridge-addr", f"127.0.0.1:{port}")
+    run = subprocess.run(
+        [sys.executable, "-c", block.replace("port=9090", f"port={port}")],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert run.stdout.splitlines() == expected
