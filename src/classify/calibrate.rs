@@ -631,7 +631,7 @@ pub fn calibrate(
         similarity: Some(s),
         method,
         target_precision: bounded.then_some(target_precision),
-        target_met: bounded.then(|| chosen.precision_lower_bound >= target_precision - 1e-12),
+        target_met: bounded.then_some(chosen.precision_lower_bound >= target_precision - 1e-12),
         cv_accuracy: chosen.accuracy,
         cv_mean_nomination_fraction: chosen.mean_nomination_fraction,
         default_cv_accuracy: defaults.accuracy,

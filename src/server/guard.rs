@@ -65,6 +65,23 @@ impl AllowedHosts {
         Ok(Self::List(list))
     }
 
+    /// These hosts, also on the port of a second listener bound to `also` (the rosbridge
+    /// listener): each default host is answered on both ports.
+    pub fn also_on(self, also: SocketAddr) -> Self {
+        match self {
+            Self::List(list) => {
+                let mut extra: Vec<(String, Option<u16>)> = list
+                    .iter()
+                    .filter(|(_, port)| port.is_some())
+                    .map(|(host, _)| (host.clone(), Some(also.port())))
+                    .collect();
+                extra.retain(|e| !list.contains(e));
+                Self::List(list.into_iter().chain(extra).collect())
+            }
+            any => any,
+        }
+    }
+
     /// Whether a request with this `Host` is answered.
     pub fn allows(&self, host: &str) -> bool {
         let list = match self {
@@ -226,6 +243,11 @@ mod tests {
         ] {
             assert!(!hosts.allows(bad), "{bad}");
         }
+        let both = AllowedHosts::new(&[], addr("127.0.0.1:8080"))
+            .expect("hosts")
+            .also_on(addr("127.0.0.1:9090"));
+        assert!(both.allows("localhost:9090") && both.allows("127.0.0.1:8080"));
+        assert!(!both.allows("localhost:9091"));
         let lan = AllowedHosts::new(&[], addr("10.1.2.3:80")).expect("hosts");
         assert!(lan.allows("10.1.2.3") && lan.allows("10.1.2.3:80") && lan.allows("localhost"));
         assert_eq!(

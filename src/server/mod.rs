@@ -93,6 +93,8 @@ impl AppState {
 pub struct Server {
     state: Arc<AppState>,
     listener: TcpListener,
+    /// `--rosbridge-addr`: the rosbridge endpoint at `/`.
+    rosbridge: Option<TcpListener>,
 }
 
 impl Server {
@@ -133,8 +135,18 @@ impl Server {
             metrics.clone(),
         );
         let listener = TcpListener::bind(config.addr).await?;
-        let allowed_hosts = guard::AllowedHosts::new(&config.allowed_hosts, listener.local_addr()?)
-            .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e))?;
+        let rosbridge = match config.rosbridge_addr {
+            Some(addr) => Some(TcpListener::bind(addr).await?),
+            None => None,
+        };
+        let mut allowed_hosts =
+            guard::AllowedHosts::new(&config.allowed_hosts, listener.local_addr()?)
+                .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e))?;
+        if let Some(rosbridge) = &rosbridge
+            && config.allowed_hosts.is_empty()
+        {
+            allowed_hosts = allowed_hosts.also_on(rosbridge.local_addr()?);
+        }
         let compute = Semaphore::new(config.compute_slots.max(1));
         let sessions = Arc::new(Semaphore::new(config.max_sessions));
         let rollouts = Arc::new(Semaphore::new(config.rollout_slots.max(1)));
@@ -155,11 +167,17 @@ impl Server {
                 shutdown,
             }),
             listener,
+            rosbridge,
         })
     }
 
     pub fn local_addr(&self) -> io::Result<SocketAddr> {
         self.listener.local_addr()
+    }
+
+    /// The `--rosbridge-addr` listener's address, when there is one.
+    pub fn rosbridge_addr(&self) -> Option<io::Result<SocketAddr>> {
+        self.rosbridge.as_ref().map(TcpListener::local_addr)
     }
 
     pub fn state(&self) -> &Arc<AppState> {
@@ -177,7 +195,21 @@ impl Server {
             shutdown.await;
             state.shutdown.send_replace(true);
         };
+        let rosbridge = self.rosbridge.map(|listener| {
+            let app = routes::rosbridge_router(self.state.clone());
+            let state = self.state.clone();
+            let mut stop = self.state.shutdown.subscribe();
+            let stopped = async move {
+                let _ = stop.wait_for(|&stop| stop).await;
+            };
+            tokio::spawn(
+                async move { connections::serve(listener, app, &state.config, stopped).await },
+            )
+        });
         connections::serve(self.listener, app, &self.state.config, shutdown).await?;
+        if let Some(rosbridge) = rosbridge {
+            rosbridge.await.map_err(io::Error::other)??;
+        }
         self.state.wait_for_sessions(SESSION_CLOSE_WAIT).await;
         let registry = self.state.registry.clone();
         let marked = tokio::task::spawn_blocking(move || registry.close())
