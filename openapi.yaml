@@ -1609,10 +1609,10 @@ components:
         (inverse Mahalanobis distance, eq. 12), `nearest` (inverse distance to the closest
         training pose), `softmax` (`exp(-min d / temperature)`), `dtw` (open-end DTW cost per
         sample, `exp(-c / temperature)`), `kinematic` (nearest with the velocity over the last
-        `lag_s` seconds weighted by `weight_s`, 1 and 0.1 by default), `auto` (the default
-        of a fit: one of `kinematic`, `dtw`, `nearest`, `softmax` with their defaults, chosen by
-        the calibration's blocked cross-validation; `calibration.similarity` names the one
-        chosen and `calibration.similarities` holds every candidate's scores).
+        `lag_s` seconds weighted by `weight_s`, 1 and 0.1 by default; the default of a fit),
+        `auto` (one of `kinematic`, `dtw`, `nearest`, `softmax` with their defaults, chosen by
+        the calibration's cross-validation; `calibration.similarity` names the one chosen and
+        `calibration.similarities` holds every candidate's scores).
       oneOf:
         - type: object
           title: auto
@@ -1872,7 +1872,7 @@ components:
           $ref: '#/components/schemas/DecisionParams'
         calibrate:
           type: boolean
-          description: Decision parameters (and for `auto` the similarity) are chosen by blocked cross-validation on the training set.
+          description: Decision parameters (and for `auto` the similarity) are chosen by leave-one-trajectory-out cross-validation on the training set (the command line's `--calibration-method` also offers blocked cross-validation).
         target_precision:
           type: number
           exclusiveMinimum: 0
@@ -1897,9 +1897,10 @@ components:
           type: boolean
           default: true
           description: >
-            Choose the decision parameters (and for `auto` the similarity) by blocked
-            cross-validation on the training set: each condition's trajectories in id order
-            are cut into 5 consecutive blocks, held out one block at a time.
+            Choose the decision parameters (and for `auto` the similarity) by cross-validation
+            on the training set: leave-one-trajectory-out (the command line's
+            `--calibration-method blocked-*` cuts each condition's trajectories in id order into
+            5 consecutive blocks instead, held out one block at a time).
         target_precision:
           type: number
           exclusiveMinimum: 0

@@ -81,7 +81,7 @@ impl Default for ModelOptions {
     fn default() -> Self {
         Self {
             fit: FitOptions::default(),
-            similarity: Similarity::Auto,
+            similarity: Similarity::KINEMATIC_DEFAULT,
             decision: DecisionParams::default(),
             calibrate: true,
             target_precision: DEFAULT_TARGET_PRECISION,

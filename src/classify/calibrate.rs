@@ -93,14 +93,17 @@ pub const AUTO_CANDIDATES: [Similarity; 4] = [
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
-    /// Leave one trajectory out; the most accurate setting, then the earliest.
+    /// Leave one trajectory out; the most accurate setting, then the earliest. The default: on
+    /// held-out recordings the blocked rules below measured no better (RESULTS.md, "Choosing
+    /// the calibration"), and on synthetic paper-scale data the bound rules nominated far
+    /// later (mean nomination 0.76 against 0.47, 68 % of trajectories nominated).
+    #[default]
     LeaveOneOut,
     /// Blocked cross-validation; the most accurate setting, then the earliest.
     BlockedAccuracy,
     /// Blocked cross-validation; the earliest setting whose Wilson bound meets the target.
     BlockedBound,
     /// As `BlockedBound`, a setting credited with the lowest bound of its grid neighbours.
-    #[default]
     BlockedBoundPlateau,
 }
 

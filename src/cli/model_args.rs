@@ -13,8 +13,9 @@ pub struct ModelArgs {
     #[arg(long, value_enum, default_value_t = KernelArg::Auto, value_name = "K")]
     pub kernel: KernelArg,
     /// Similarity that turns closest-pose distances into probabilities (auto: chosen among
-    /// kinematic, dtw, nearest and softmax by the calibration's cross-validation).
-    #[arg(long, value_enum, default_value_t = SimilarityArg::Auto, value_name = "S")]
+    /// kinematic, dtw, nearest and softmax by the calibration's cross-validation; about four
+    /// times the calibration time).
+    #[arg(long, value_enum, default_value_t = SimilarityArg::Kinematic, value_name = "S")]
     pub similarity: SimilarityArg,
     /// Temperature of the softmax and dtw similarities (in d_mag units).
     #[arg(long, default_value_t = 0.05, value_name = "T")]
@@ -57,9 +58,10 @@ pub struct ModelArgs {
     /// nomination precision reaches this; if none does, the one with the highest bound.
     #[arg(long, default_value_t = DEFAULT_TARGET_PRECISION, value_name = "P")]
     pub target_precision: f64,
-    /// How calibration holds out trajectories and chooses (for measuring the alternatives;
-    /// the default is the measured best).
-    #[arg(long, value_enum, default_value_t = MethodArg::BlockedBoundPlateau, hide = true)]
+    /// How calibration holds out trajectories and chooses: leave-one-out (most accurate, then
+    /// earliest), or blocked cross-validation in id order (blocked-accuracy; blocked-bound and
+    /// blocked-bound-plateau: earliest setting whose Wilson bound meets --target-precision).
+    #[arg(long, value_enum, default_value_t = MethodArg::LeaveOneOut, value_name = "M")]
     pub calibration_method: MethodArg,
     #[command(flatten)]
     pub decision: DecisionArgs,
