@@ -6,7 +6,7 @@
 //!   authority as `Host`) or one of `--cors-origins` (403 otherwise): browsers do not apply
 //!   CORS to WebSockets, so a page on another site could otherwise open a stream. Clients
 //!   that are not browsers send no `Origin` and pass.
-//! - A `Content-Length` above `--max-body-bytes` is answered 413 at once, without reading the
+//! - A `Content-Length` above twice `--max-body-bytes` is answered 413 at once, without reading the
 //!   body, and the connection is closed.
 
 use std::net::SocketAddr;
@@ -190,8 +190,10 @@ pub async fn check(State(state): State<Arc<AppState>>, request: Request, next: N
         .get(header::CONTENT_LENGTH)
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.trim().parse::<u64>().ok());
+    // Up to twice the limit the body is still read (and discarded, `drain`) after the 413, so
+    // that a client still uploading gets the answer; beyond that it is not read at all.
     if let Some(length) = announced
-        && length > limit as u64
+        && length > 2 * limit as u64
     {
         let mut response = Problem::new(
             StatusCode::PAYLOAD_TOO_LARGE,

@@ -196,7 +196,7 @@ async fn a_fit_that_could_not_be_served_is_refused_with_both_numbers() {
     let reply = server
         .post_json(
             "/v1/models",
-            &json!({"training_set": set, "options": {"fit": {"max_points": 2000}}}),
+            &json!({"training_set": set, "options": {"fit": {"max_points": 2000, "sparse": null}}}),
         )
         .await;
     assert_eq!(reply.status, 422, "{}", reply.text());
@@ -208,7 +208,7 @@ async fn a_fit_that_could_not_be_served_is_refused_with_both_numbers() {
     let model = server
         .fit(
             &set,
-            json!({"fit": {"max_points": 100, "hyper_points": 40}, "calibrate": false}),
+            json!({"fit": {"max_points": 100, "hyper_points": 40, "sparse": null}, "calibrate": false}),
         )
         .await;
     assert_eq!(model["status"], "ready", "{model}");
