@@ -262,6 +262,11 @@ pub async fn run_watcher<I, O>(
                     Err(broadcast::error::RecvError::Lagged(n)) => {
                         format!(r#"{{"type":"lagged","skipped":{n}}}"#)
                     }
+                    // A session that ended because the server is shutting down: the
+                    // watcher is told that, whichever of the two it saw first.
+                    Err(broadcast::error::RecvError::Closed) if *shutdown.borrow() => {
+                        break (close::GOING_AWAY, "server shutting down");
+                    }
                     Err(broadcast::error::RecvError::Closed) => break (close::NORMAL, "the session ended"),
                 };
                 if !send(Outbound::Text(text)).await {
