@@ -1872,7 +1872,7 @@ components:
           $ref: '#/components/schemas/DecisionParams'
         calibrate:
           type: boolean
-          description: Decision parameters (and for `auto` the similarity) are chosen by leave-one-trajectory-out cross-validation on the training set (the command line's `--calibration-method` also offers blocked cross-validation).
+          description: Decision parameters (and for `auto` the similarity) are chosen by cross-validation on the training set, each condition's earlier and later half (in id order) held out in turn (the command line's `--calibration-method` also offers leave-one-trajectory-out and 5 blocks).
         target_precision:
           type: number
           exclusiveMinimum: 0
@@ -1898,9 +1898,10 @@ components:
           default: true
           description: >
             Choose the decision parameters (and for `auto` the similarity) by cross-validation
-            on the training set: leave-one-trajectory-out (the command line's
-            `--calibration-method blocked-*` cuts each condition's trajectories in id order into
-            5 consecutive blocks instead, held out one block at a time).
+            on the training set: each condition's trajectories in id order are cut into an
+            earlier and a later half, each held out in turn (the command line's
+            `--calibration-method` also offers leave-one-trajectory-out, the former rule, and 5
+            consecutive blocks).
         target_precision:
           type: number
           exclusiveMinimum: 0
@@ -1909,7 +1910,9 @@ components:
           description: >
             Calibration picks the earliest-nominating setting whose Wilson lower bound
             (one-sided 95 %) of nomination precision, over the setting and its grid
-            neighbours, reaches this; when none does, the one with the highest bound.
+            neighbours, reaches this; when none does (with m held-out nominations, all
+            correct, the bound is m / (m + 2.71): below 0.95 for m < 52), the one with the
+            highest bound, and the model's `calibration.target_met` is false.
 
     # ---------------------------------------------------------------- models
     CreateModel:
@@ -2138,7 +2141,7 @@ components:
           description: The similarity chosen (the one requested unless `auto`).
         method:
           type: string
-          enum: [leave-one-out, blocked-accuracy, blocked-bound, blocked-bound-plateau]
+          enum: [leave-one-out, blocked-accuracy, blocked-bound, blocked-bound-plateau, halves-accuracy, halves-bound-plateau]
           description: How trajectories were held out and the setting chosen.
         target_precision:
           type: [number, 'null']

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates results/held-out/*.json (see RESULTS.md). Usage: results/run.sh [DATA_DIR] [BIN]
-# Default settings throughout (similarity auto, calibration by blocked cross-validation),
-# each run with its DTW-1NN baseline on the same split (--baselines).
+# Default settings throughout (similarity kinematic, calibration on held-out halves with
+# target_precision 0.95), each run with its DTW-1NN baseline on the same split (--baselines).
 set -euo pipefail
 data=${1:-../shared/data}
 bin=${2:-target/release/handover}

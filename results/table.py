@@ -31,3 +31,42 @@ for data, splits in rows.items():
               + " | " + " / ".join(pct(b.get(k)) for k in FR)
               + f" | {', '.join(lost) or 'never'} | {pct(r['mean_nomination_fraction'])} % | {pct(r['nominated_fraction'])} % | {r['nomination_precision']:.2f}"
               + f" | {r.get('revocations_per_trajectory', 0):.2f} | {sims} |")
+
+# The calibration candidates (results/candidates.sh): one row per candidate over the five real
+# sets' time-ordered splits, then the synthetic rows.
+cands = pathlib.Path(__file__).parent / "candidates"
+SETS = ["ipromps-20171128-robot", "ipromps-20171128-human", "ipromps-20180329-human",
+        "ipromps-20180329-robot", "buetepage-right-hand"]
+by = {}
+for p in sorted(cands.glob("*.json")):
+    for s in SETS + ["synthetic"]:
+        if p.stem.startswith(s + "."):
+            by.setdefault(p.stem[len(s) + 1:], {})[s] = json.loads(p.read_text())
+print()
+print("| candidate | (set, fraction) below DTW-1NN of 25 | sets with a loss | mean acc. | mean acc. minus DTW-1NN | precision per set | mean nomination per set |")
+print("|---|---|---|---|---|---|---|")
+for name, sets in by.items():
+    if not all(s in sets for s in SETS):
+        continue
+    losses, lost_sets, acc, margin, prec, nom = 0, 0, [], [], [], []
+    for s in SETS:
+        r = sets[s]
+        a = [r["accuracy_at"][k] for k in FR]
+        b = [r["baselines"]["dtw_1nn"]["accuracy_at"][k] for k in FR]
+        n = sum(x < y - 1e-9 for x, y in zip(a, b))
+        losses += n
+        lost_sets += n > 0
+        acc += a
+        margin += [x - y for x, y in zip(a, b)]
+        prec.append(f"{r['nomination_precision']:.2f}" if r["nominated_fraction"] > 0 else "-")
+        nom.append(pct(r["mean_nomination_fraction"]))
+    print(f"| {name} | {losses} | {lost_sets} | {100 * sum(acc) / len(acc):.1f} % | {100 * sum(margin) / len(margin):+.1f} | {' / '.join(prec)} | {' / '.join(nom)} % |")
+for name, sets in by.items():
+    r = sets.get("synthetic")
+    if r is None:
+        continue
+    b = r["baselines"]["dtw_1nn"]["accuracy_at"]
+    print(f"\nsynthetic {name}: " + " / ".join(pct(r["accuracy_at"][k]) for k in FR)
+          + " (DTW-1NN " + " / ".join(pct(b[k]) for k in FR) + f"), accuracy {pct(r['accuracy'])} %,"
+          + f" mean nomination {pct(r['mean_nomination_fraction'])} %, nominated {pct(r['nominated_fraction'])} %,"
+          + f" precision {r['nomination_precision']:.2f}, fit {r['fit_seconds']:.0f} s")

@@ -65,8 +65,8 @@ pub struct ModelOptions {
     pub similarity: Similarity,
     /// Decision defaults of the model's sessions (after calibration: the chosen ones).
     pub decision: DecisionParams,
-    /// Choose `decision` (and for `auto` the similarity) by blocked cross-validation on the
-    /// training set ([`crate::classify::calibrate`]).
+    /// Choose `decision` (and for `auto` the similarity) by cross-validation on held-out
+    /// halves of the training set ([`crate::classify::calibrate`]).
     pub calibrate: bool,
     /// Calibration picks the earliest setting whose Wilson lower bound of nomination
     /// precision reaches this.

@@ -83,7 +83,7 @@ fn evaluate_prints_every_metric_of_the_report_as_one_json_object() {
     assert_eq!(per.len(), 3);
     assert_eq!(per[0]["label"], "b-r");
     assert_eq!(per[0]["n"], 2);
-    // `auto` (the default) resolves to the similarity calibration chose.
+    // A fitted model names a concrete similarity (`auto` resolves to the one chosen).
     let kind = report["settings"]["similarity"]["kind"].as_str().unwrap();
     assert!(
         ["kinematic", "dtw", "nearest", "softmax"].contains(&kind),

@@ -2,6 +2,7 @@
 //! sample by sample through the classifier, roll out the nominated GP and predict the final pose.
 #![allow(clippy::float_cmp)] // accuracy must be exactly 1
 
+use handover::classify::calibrate::Method;
 use handover::dataset::TrainingSet;
 use handover::dataset::synth::{SynthOptions, generate};
 use handover::evaluate::report::evaluate;
@@ -17,12 +18,20 @@ fn synthetic(seed: u64, trajectories: usize) -> TrainingSet {
     TrainingSet::from_doc(doc).expect("the generator's output validates")
 }
 
+/// The paper's setting, one option away from the default: leave-one-trajectory-out
+/// calibration, most accurate then earliest (the default, held-out halves, nominates later on
+/// this data: the test below).
 #[test]
 fn paper_like_handovers_are_named_correctly_before_half_way_and_their_end_is_predicted() {
     let train = synthetic(11, 20);
     let test = synthetic(12, 4);
-    let model = Model::fit(&train, "e2e", ModelOptions::default(), &|_| {}).expect("fits");
+    let options = ModelOptions {
+        calibration_method: Method::LeaveOneOut,
+        ..ModelOptions::default()
+    };
+    let model = Model::fit(&train, "e2e", options, &|_| {}).expect("fits");
     let calibration = model.calibration.as_ref().expect("calibrated by default");
+    assert_eq!(calibration.method, Method::LeaveOneOut);
     assert!(calibration.cv_accuracy >= 0.99, "{calibration:?}");
 
     let report = evaluate(&model, &test, model.options.decision, false).expect("evaluates");
@@ -81,4 +90,30 @@ fn paper_like_handovers_are_named_correctly_before_half_way_and_their_end_is_pre
         rotation < rollout_rotation,
         "final rotation error {rotation:.2} deg against the rollout's {rollout_rotation:.2} deg"
     );
+}
+
+/// The default calibration (held-out halves, Wilson bound over the plateau, target 0.95) on the
+/// same data: every held-out trajectory still named correctly, and every nomination it makes is
+/// right; it nominates later than leave-one-out (RESULTS.md, "Choosing the calibration").
+#[test]
+fn by_default_paper_like_handovers_are_named_correctly_and_every_nomination_is_right() {
+    let train = synthetic(11, 20);
+    let test = synthetic(12, 4);
+    let model = Model::fit(&train, "e2e", ModelOptions::default(), &|_| {}).expect("fits");
+    let calibration = model.calibration.as_ref().expect("calibrated by default");
+    assert_eq!(calibration.method, Method::HalvesBoundPlateau);
+    assert_eq!(calibration.target_precision, Some(0.95));
+    let report = evaluate(&model, &test, model.options.decision, false).expect("evaluates");
+    assert_eq!(report.n_test, 40);
+    assert_eq!(
+        report.accuracy, 1.0,
+        "every held-out trajectory named correctly"
+    );
+    assert!(report.nominated_fraction > 0.0, "no nomination at all");
+    eprintln!(
+        "nominated {:.3}, precision {:.3}, mean nomination {:.3}",
+        report.nominated_fraction, report.nomination_precision, report.mean_nomination_fraction
+    );
+    assert_eq!(report.nomination_precision, 1.0);
+    assert!(report.mean_nomination_fraction < 1.0);
 }

@@ -9,34 +9,44 @@
 //! conditions still active), so the recording is re-run offline under every candidate
 //! [`DecisionParams`] of a grid without touching the search again.
 //!
-//! # Why blocked cross-validation, a lower bound and a plateau
+//! # Why held-out halves, a lower bound and a plateau (the default, `HalvesBoundPlateau`)
 //! Consecutive recordings (in id order, [`crate::dataset::id_order`]) are far closer to each
 //! other than to recordings of another block or day: the ipromps objects were recorded one block
 //! each, the forearm IMU drifts between blocks. Leaving one trajectory out leaves its neighbours
 //! in, so 15-50 trajectories per condition find many settings at 100 % and the earliest of them
-//! nominates far too early on new data (measured in RESULTS.md). Three changes, each measured
-//! on time-ordered held-out data (`handover evaluate --split ordered`):
+//! nominates far too early on new data. Measured on every real set with conditions, time-ordered
+//! 60/40 (`handover evaluate --split ordered --baselines`, RESULTS.md "Choosing the
+//! calibration"), three changes together:
 //!
-//! - **Blocked cross-validation**: each condition's trajectories in id order are cut into
-//!   [`BLOCKS`] consecutive blocks; block `b` of every condition is held out at once and
-//!   streamed through a classifier of the other blocks. A held-out trajectory's neighbours are
-//!   held out with it, as tomorrow's recordings would be.
+//! - **Held-out halves**: each condition's trajectories in id order are cut into an earlier and
+//!   a later half; each half of every condition is held out at once and streamed through a
+//!   classifier of the other half. A held-out trajectory is then as far from what the
+//!   classifier knows as tomorrow's recordings are from today's. [`BLOCKS`] consecutive blocks
+//!   (`Blocked*`) leave the held-out block's neighbours in the adjacent blocks and measured no
+//!   better than leave-one-out.
 //! - **A lower confidence bound of nomination precision**: the precision of a setting is
 //!   `k / m` (m trajectories nominated, k of them correctly, SPEC 7); with m of 15-50 the point
 //!   estimate is 1 for many settings by chance. The Wilson score lower bound
 //!   `(p + z^2/2m - z sqrt(p(1-p)/m + z^2/4m^2)) / (1 + z^2/m)` with `z = 1.645` (one-sided
-//!   95 %) is what the setting is credited with. `target_precision` (default 0.95) picks the
-//!   earliest-nominating setting whose bound meets it; when none does (with m all correct the
-//!   bound is `m / (m + z^2)`, below 0.95 for m < 52), the setting with the highest bound, then
-//!   the earliest.
+//!   95 %) is what the setting is credited with.
 //! - **The middle of a plateau**: a setting counts as meeting the bound only if every
 //!   neighbour in the grid (one step of one parameter) does too; its credited bound is the
 //!   lowest of theirs. The earliest edge of a plateau of good settings is where precision is
 //!   about to fall; one step inside it holds when the data move a little.
 //!
-//! `Method::LeaveOneOut` (the former rule: leave one trajectory out, most accurate then
-//! earliest) and the intermediate methods stay selectable for measuring (RESULTS.md keeps the
-//! record).
+//! **`target_precision`** (default 0.95; fit options, model record, `--target-precision`) picks
+//! the earliest-nominating setting whose credited bound meets it. With m held-out nominations,
+//! all correct, the bound is `m / (m + z^2)`: below 0.95 for m < 52, so on the real sets (33-62
+//! training trajectories) no setting meets it. Then the setting with the highest credited bound
+//! wins, then the earliest, and the model says so (`calibration.target_met: false`): that
+//! setting is the one the held-out halves trust most, and on the time-ordered test parts its
+//! nominations were all correct on every real set, while not nominating at all (measured too)
+//! gave the same accuracy without any early decision. A user who needs the guarantee checks
+//! `target_met`; one who accepts a weaker one lowers the target.
+//!
+//! The former default, `LeaveOneOut` (leave one trajectory out, most accurate then earliest),
+//! and the intermediate methods stay selectable (`--calibration-method`); RESULTS.md keeps the
+//! record of each.
 //!
 //! # Similarity (`auto`)
 //! With [`Similarity::Auto`] the same recordings are made for `kinematic`, `dtw`, `nearest`
@@ -89,15 +99,13 @@ pub const AUTO_CANDIDATES: [Similarity; 4] = [
     Similarity::Softmax { temperature: 0.05 },
 ];
 
-/// How calibration holds out trajectories and picks a setting.
+/// How calibration holds out trajectories and picks a setting (the default and why: the
+/// module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
-    /// Leave one trajectory out; the most accurate setting, then the earliest. The default: on
-    /// held-out recordings the blocked rules below measured no better (RESULTS.md, "Choosing
-    /// the calibration"), and on synthetic paper-scale data the bound rules nominated far
-    /// later (mean nomination 0.76 against 0.47, 68 % of trajectories nominated).
-    #[default]
+    /// Leave one trajectory out; the most accurate setting, then the earliest (the rule before
+    /// held-out halves; early and over-confident on recordings of later blocks).
     LeaveOneOut,
     /// Blocked cross-validation; the most accurate setting, then the earliest.
     BlockedAccuracy,
@@ -105,6 +113,12 @@ pub enum Method {
     BlockedBound,
     /// As `BlockedBound`, a setting credited with the lowest bound of its grid neighbours.
     BlockedBoundPlateau,
+    /// Two blocks (each condition's earlier and later half in id order, each held out in
+    /// turn); the most accurate setting, then the earliest.
+    HalvesAccuracy,
+    /// Two blocks as `HalvesAccuracy`; chosen as `BlockedBoundPlateau`. The default.
+    #[default]
+    HalvesBoundPlateau,
 }
 
 /// How one setting scored on the held-out recordings.
@@ -174,6 +188,26 @@ impl Method {
     fn leave_one_out() -> Self {
         Method::LeaveOneOut
     }
+
+    /// Consecutive blocks per condition the method holds out in turn (`None`: one trajectory
+    /// at a time).
+    pub fn blocks(self) -> Option<usize> {
+        match self {
+            Method::LeaveOneOut => None,
+            Method::BlockedAccuracy | Method::BlockedBound | Method::BlockedBoundPlateau => {
+                Some(BLOCKS)
+            }
+            Method::HalvesAccuracy | Method::HalvesBoundPlateau => Some(2),
+        }
+    }
+
+    /// Whether the method chooses by the precision bound (else by accuracy).
+    pub fn bounded(self) -> bool {
+        matches!(
+            self,
+            Method::BlockedBound | Method::BlockedBoundPlateau | Method::HalvesBoundPlateau
+        )
+    }
 }
 
 /// One held-out trajectory's recorded log-scores, `len x n` row-major.
@@ -196,23 +230,23 @@ pub struct Simulated {
 }
 
 /// Held-out parts: `(condition, trajectory)` pairs per part. Leave-one-out makes one part per
-/// trajectory; blocked makes [`BLOCKS`] parts, block `b` of each condition's id order in part
-/// `b`. Conditions with one trajectory are never held out.
+/// trajectory; blocked makes [`Method::blocks`] parts, block `b` of each condition's id order
+/// in part `b`. Conditions with one trajectory are never held out.
 fn parts(
     conditions: &[ConditionIndex],
     ids: &[Vec<String>],
     method: Method,
 ) -> Vec<Vec<(usize, usize)>> {
     let holdable = |c: &ConditionIndex| c.trajectories.len() >= 2;
-    match method {
-        Method::LeaveOneOut => conditions
+    match method.blocks() {
+        None => conditions
             .iter()
             .enumerate()
             .filter(|(_, c)| holdable(c))
             .flat_map(|(n, c)| (0..c.trajectories.len()).map(move |j| vec![(n, j)]))
             .collect(),
-        _ => {
-            let mut parts = vec![Vec::new(); BLOCKS];
+        Some(blocks) => {
+            let mut parts = vec![Vec::new(); blocks];
             for (n, c) in conditions.iter().enumerate().filter(|(_, c)| holdable(c)) {
                 let len = c.trajectories.len();
                 let order = match ids.get(n) {
@@ -220,7 +254,7 @@ fn parts(
                     _ => (0..len).collect(),
                 };
                 for (rank, &j) in order.iter().enumerate() {
-                    parts[rank * BLOCKS / len].push((n, j));
+                    parts[rank * blocks / len].push((n, j));
                 }
             }
             parts.retain(|p| !p.is_empty());
@@ -497,7 +531,7 @@ pub fn choose(grid: &Grid, scores: &[Scores], method: Method, target: f64) -> (u
                 && a.accuracy > b.accuracy + EPS)
     };
     match method {
-        Method::LeaveOneOut | Method::BlockedAccuracy => {
+        Method::LeaveOneOut | Method::BlockedAccuracy | Method::HalvesAccuracy => {
             // Best accuracy first, then earliest nomination; the base wins ties.
             let mut best = 0;
             for (i, s) in scores.iter().enumerate() {
@@ -511,7 +545,7 @@ pub fn choose(grid: &Grid, scores: &[Scores], method: Method, target: f64) -> (u
             }
             (best, scores[best].precision_lower_bound)
         }
-        Method::BlockedBound | Method::BlockedBoundPlateau => {
+        Method::BlockedBound | Method::BlockedBoundPlateau | Method::HalvesBoundPlateau => {
             let credited: Vec<f64> = (0..scores.len())
                 .map(|i| {
                     let own = scores[i].precision_lower_bound;
@@ -628,7 +662,7 @@ pub fn calibrate(
         Vec::new()
     };
     let (s, params, chosen, defaults, trajectories) = results.swap_remove(pick);
-    let bounded = matches!(method, Method::BlockedBound | Method::BlockedBoundPlateau);
+    let bounded = method.bounded();
     Some(Calibration {
         params,
         similarity: Some(s),
@@ -789,6 +823,56 @@ mod tests {
                 (0..4).map(|n| (n, *file_index)).collect::<Vec<_>>()
             );
         }
+    }
+
+    #[test]
+    fn halves_hold_out_each_conditions_earlier_and_later_half_in_turn() {
+        let (all, _) = conditions(5);
+        let ids: Vec<Vec<String>> = (0..all.len())
+            .map(|_| ["x-3", "x-10", "x-1", "x-2"].map(String::from).to_vec())
+            .collect();
+        // Id order x-1, x-2, x-3, x-10 is file order 2, 3, 0, 1: ranks 0-1 form the first
+        // half, ranks 2-3 the second.
+        let held = parts(&all, &ids, Method::HalvesBoundPlateau);
+        assert_eq!(held.len(), 2);
+        for (half, files) in [[2usize, 3], [0, 1]].iter().enumerate() {
+            let want: Vec<(usize, usize)> = (0..all.len())
+                .flat_map(|n| files.iter().map(move |&j| (n, j)))
+                .collect();
+            assert_eq!(held[half], want);
+        }
+        assert_eq!(parts(&all, &ids, Method::HalvesAccuracy), held);
+    }
+
+    #[test]
+    fn a_target_the_held_out_halves_cannot_show_falls_back_to_the_highest_bound() {
+        // 4 conditions x 4 trajectories: at most 16 held-out nominations, so the Wilson bound
+        // is at most 16 / (16 + 1.645^2) = 0.855 and a target of 0.95 cannot be met.
+        let (all, ids) = conditions(5);
+        let base = DecisionParams::default();
+        let run = |target| {
+            calibrate(
+                &all,
+                &ids,
+                Similarity::KINEMATIC_DEFAULT,
+                base,
+                Method::HalvesBoundPlateau,
+                target,
+            )
+            .unwrap()
+        };
+        let strict = run(0.95);
+        assert_eq!(strict.method, Method::HalvesBoundPlateau);
+        assert_eq!(strict.trajectories, 16);
+        assert_eq!(strict.target_met, Some(false));
+        let scores = strict.scores.clone().unwrap();
+        assert!(scores.precision_lower_bound <= 16.0 / (16.0 + WILSON_Z * WILSON_Z) + 1e-12);
+        // The fallback still nominates: the setting with the highest credited bound.
+        assert!(scores.nominated_fraction > 0.0, "{scores:?}");
+        // A target at or below that bound is met by the same rule.
+        let loose = run(scores.precision_lower_bound);
+        assert_eq!(loose.target_met, Some(true));
+        assert!(loose.scores.unwrap().nominated_fraction > 0.0);
     }
 
     #[test]

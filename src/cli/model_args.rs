@@ -51,17 +51,19 @@ pub struct ModelArgs {
     #[arg(long, value_enum, default_value_t = SparseMethodArg::Vfe)]
     pub sparse_method: SparseMethodArg,
     /// Keep the decision thresholds given (or the built-in defaults) instead of choosing them
-    /// by leave-one-trajectory-out on the training set.
+    /// by cross-validation on the training set (--calibration-method).
     #[arg(long)]
     pub no_calibrate: bool,
     /// Calibration picks the earliest setting whose Wilson lower bound (one-sided 95 %) of
     /// nomination precision reaches this; if none does, the one with the highest bound.
     #[arg(long, default_value_t = DEFAULT_TARGET_PRECISION, value_name = "P")]
     pub target_precision: f64,
-    /// How calibration holds out trajectories and chooses: leave-one-out (most accurate, then
-    /// earliest), or blocked cross-validation in id order (blocked-accuracy; blocked-bound and
-    /// blocked-bound-plateau: earliest setting whose Wilson bound meets --target-precision).
-    #[arg(long, value_enum, default_value_t = MethodArg::LeaveOneOut, value_name = "M")]
+    /// How calibration holds out trajectories and chooses: halves-bound-plateau (each
+    /// condition's earlier and later half in id order held out in turn; earliest setting whose
+    /// Wilson bound, over it and its grid neighbours, meets --target-precision), halves-accuracy,
+    /// leave-one-out (most accurate, then earliest), or 5 blocks in id order (blocked-accuracy,
+    /// blocked-bound, blocked-bound-plateau).
+    #[arg(long, value_enum, default_value_t = MethodArg::HalvesBoundPlateau, value_name = "M")]
     pub calibration_method: MethodArg,
     #[command(flatten)]
     pub decision: DecisionArgs,
@@ -146,6 +148,8 @@ pub enum MethodArg {
     BlockedAccuracy,
     BlockedBound,
     BlockedBoundPlateau,
+    HalvesAccuracy,
+    HalvesBoundPlateau,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -250,6 +254,8 @@ impl ModelArgs {
                 MethodArg::BlockedAccuracy => CalibrationMethod::BlockedAccuracy,
                 MethodArg::BlockedBound => CalibrationMethod::BlockedBound,
                 MethodArg::BlockedBoundPlateau => CalibrationMethod::BlockedBoundPlateau,
+                MethodArg::HalvesAccuracy => CalibrationMethod::HalvesAccuracy,
+                MethodArg::HalvesBoundPlateau => CalibrationMethod::HalvesBoundPlateau,
             },
         })
     }
