@@ -36,13 +36,17 @@
 //!
 //! **`target_precision`** (default 0.95; fit options, model record, `--target-precision`) picks
 //! the earliest-nominating setting whose credited bound meets it. With m held-out nominations,
-//! all correct, the bound is `m / (m + z^2)`: below 0.95 for m < 52, so on the real sets (33-62
-//! training trajectories) no setting meets it. Then the setting with the highest credited bound
-//! wins, then the earliest, and the model says so (`calibration.target_met: false`): that
-//! setting is the one the held-out halves trust most, and on the time-ordered test parts its
-//! nominations were all correct on every real set, while not nominating at all (measured too)
-//! gave the same accuracy without any early decision. A user who needs the guarantee checks
-//! `target_met`; one who accepts a weaker one lowers the target.
+//! all correct, the bound is `m / (m + z^2)`: below 0.95 for m < 52, so with fewer than 52
+//! training trajectories (the 60 % training parts of the ipromps 2017 sets have 33) no setting
+//! can meet it. Then the setting with the highest credited bound wins, then the earliest, and
+//! the model says so (`calibration.target_met: false`): it is the setting the held-out halves
+//! trust most, and on the time-ordered test parts its nominations were all correct on every
+//! real set, while not nominating at all (measured too) gave the same accuracy with no early
+//! decision and no prediction. A user who needs the guarantee checks `target_met`; one who
+//! accepts a weaker one lowers the target. The caller's setting (grid candidate 0, the
+//! built-in defaults unless overridden) is not tuned on the data and has no grid neighbours, so
+//! it is credited with its own bound; it was the one kept on three of the five real sets and on
+//! synthetic data.
 //!
 //! The former default, `LeaveOneOut` (leave one trajectory out, most accurate then earliest),
 //! and the intermediate methods stay selectable (`--calibration-method`); RESULTS.md keeps the
