@@ -25,7 +25,7 @@ curl -s localhost:8080/v1/models/$M | jq -c '{status, kernels: [.conditions[].ke
 # 3. Evaluate it on the held-out trajectories (SPEC 7's metrics, as `handover evaluate --json`).
 curl -s -X POST localhost:8080/v1/models/$M/evaluate -H 'content-type: application/json' \
   --data-binary @test.json | jq -c '{n_test, accuracy, nominated_fraction}'
-# => {"n_test":6,"accuracy":0.8333333333333334,"nominated_fraction":1}
+# => {"n_test":6,"accuracy":1,"nominated_fraction":1}
 
 # 4. Predict from the first 60 % of a trajectory of condition "b-u".
 jq '{samples: .conditions[1].trajectories[0].samples | .[: (length * 6 / 10 | floor)]}' test.json > partial.json
@@ -35,7 +35,7 @@ curl -s -X POST localhost:8080/v1/models/$M/predict -H 'content-type: applicatio
 
 # 5. Stream a trajectory to a WebSocket session at its recorded pace (240 Hz); the last line:
 cargo run --release -- replay --url localhost:8080 --model $M --condition b-u test.json | tail -1
-# => nominated "b-u" at 30 % of the trajectory (correct; true condition "b-u")
+# => nominated "b-u" at 41 % of the trajectory (correct; true condition "b-u")
 
 # 6. Export the model file, import it (here into the same server, under a new id), delete.
 curl -s localhost:8080/v1/models/$M/export > model.json
