@@ -18,8 +18,8 @@ fn synthetic(seed: u64, trajectories: usize) -> TrainingSet {
     TrainingSet::from_doc(doc).expect("the generator's output validates")
 }
 
-/// The paper's setting, one option away from the default: leave-one-trajectory-out
-/// calibration, most accurate then earliest (the default, held-out halves, nominates later on
+/// The former calibration, one option away from the default: leave-one-trajectory-out,
+/// most accurate then earliest (the default, held-out halves, nominates later on
 /// this data: the test below).
 #[test]
 fn paper_like_handovers_are_named_correctly_before_half_way_and_their_end_is_predicted() {
