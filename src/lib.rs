@@ -27,10 +27,12 @@
 //! - [`server`]: the HTTP service: settings, route table and handlers (the WebSocket upgrades
 //!   included), registry on disk, fit workers, problems, metrics.
 //! - [`cli`]: the `handover` command line, one file per subcommand.
+//! - [`cancel`]: cooperative cancellation of fits, model rebuilds and evaluations.
 //!
 //! The maths knows nothing of the network; [`session`] sits on it and knows nothing of HTTP
 //! or storage; [`server`] and [`cli`] sit on top.
 
+pub mod cancel;
 pub mod classify;
 pub mod cli;
 pub mod dataset;

@@ -8,14 +8,17 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::cancel::{Cancel, Cancelled};
 use crate::classify::calibrate::{
-    Calibration, DEFAULT_TARGET_PRECISION, Method as CalibrationMethod, calibrate,
+    Calibration, DEFAULT_TARGET_PRECISION, Method as CalibrationMethod, calibrate_until,
 };
 use crate::classify::{Classifier, ConditionIndex, DecisionParams, Similarity, TrajectoryIndex};
 use crate::dataset::{Condition, TrainingSet};
 use crate::final_pose::{DEFAULT_LAG_S, FinalPose, FinalPoseEstimator, Observed};
 use crate::geometry::{PackedPose, Pose, d_arc, mean_orientation};
-use crate::gp::{ConditionGp, FitOptions, GpError, Hyperparameters, KernelKind, fit_conditions};
+use crate::gp::{
+    ConditionGp, FitOptions, GpError, Hyperparameters, KernelKind, fit_conditions_until,
+};
 
 /// Version of the model file format; a file of another version is refused with a clear error.
 pub const FORMAT_VERSION: u32 = 1;
@@ -234,6 +237,19 @@ pub enum ModelError {
     Parse(#[from] serde_json::Error),
 }
 
+impl From<Cancelled> for ModelError {
+    fn from(_: Cancelled) -> Self {
+        Self::Gp(GpError::Cancelled)
+    }
+}
+
+impl ModelError {
+    /// The fit or read was cancelled ([`crate::cancel`]).
+    pub fn is_cancelled(&self) -> bool {
+        matches!(self, Self::Gp(GpError::Cancelled))
+    }
+}
+
 /// A ready model and its classifier, built once and shared by every request and session.
 #[derive(Debug)]
 pub struct ReadyModel {
@@ -256,8 +272,22 @@ impl Model {
         options: ModelOptions,
         progress: &(dyn Fn(f64) + Sync),
     ) -> Result<Self, ModelError> {
+        Self::fit_until(set, name, options, progress, &Cancel::new())
+    }
+
+    /// [`Model::fit`], stopping with a cancelled error ([`ModelError::is_cancelled`]) at the
+    /// next condition, output, optimiser evaluation or calibration candidate once `cancel`
+    /// is cancelled.
+    pub fn fit_until(
+        set: &TrainingSet,
+        name: &str,
+        options: ModelOptions,
+        progress: &(dyn Fn(f64) + Sync),
+        cancel: &Cancel,
+    ) -> Result<Self, ModelError> {
         let start = Instant::now();
-        let gps = fit_conditions(set, &options.fit, progress)?;
+        let gps = fit_conditions_until(set, &options.fit, progress, cancel)?;
+        cancel.check()?;
         let conditions = set
             .conditions
             .iter()
@@ -299,14 +329,15 @@ impl Model {
                 .map(|c| c.trajectory_ids.clone())
                 .collect();
             let o = &model.options;
-            model.calibration = calibrate(
+            model.calibration = calibrate_until(
                 &indexes,
                 &ids,
                 o.similarity,
                 o.decision,
                 o.calibration_method,
                 o.target_precision,
-            );
+                cancel,
+            )?;
             if let Some(c) = &model.calibration {
                 model.options.decision = c.params;
                 if let Some(s) = c.similarity {
@@ -333,6 +364,16 @@ impl Model {
             }
         }
         Ok(model)
+    }
+
+    /// [`Model::from_json`], stopping with a cancelled error ([`ModelError::is_cancelled`])
+    /// before the next condition's or output's factors are rebuilt once `cancel` is cancelled.
+    pub fn from_json_until(bytes: &[u8], cancel: &Cancel) -> Result<Self, ModelError> {
+        let read = cancel.scope(|| Self::from_json(bytes));
+        match read {
+            Err(_) if cancel.is_cancelled() => Err(Cancelled.into()),
+            read => read,
+        }
     }
 
     /// Refuses a model file of another format version (reads only the header).

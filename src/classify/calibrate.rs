@@ -63,6 +63,7 @@ use serde::{Deserialize, Serialize};
 
 use super::similarity::normalise;
 use super::{Classifier, ConditionIndex, Decision, DecisionParams, RuleState, Similarity, sharpen};
+use crate::cancel::{Cancel, Cancelled};
 use crate::dataset::id_order;
 
 /// Observed fractions at which accuracy is scored (SPEC 7, as in [`crate::evaluate`]).
@@ -562,9 +563,33 @@ pub fn calibrate(
     method: Method,
     target_precision: f64,
 ) -> Option<Calibration> {
+    let never = Cancel::new();
+    calibrate_until(
+        conditions,
+        ids,
+        similarity,
+        base,
+        method,
+        target_precision,
+        &never,
+    )
+    .unwrap_or_else(|Cancelled| unreachable!("a fresh token is never cancelled"))
+}
+
+/// [`calibrate`], stopping with [`Cancelled`] at the next similarity or candidate setting
+/// once `cancel` is cancelled.
+pub fn calibrate_until(
+    conditions: &[ConditionIndex],
+    ids: &[Vec<String>],
+    similarity: Similarity,
+    base: DecisionParams,
+    method: Method,
+    target_precision: f64,
+    cancel: &Cancel,
+) -> Result<Option<Calibration>, Cancelled> {
     let n = conditions.len();
     if n < 2 || conditions.iter().all(|c| c.trajectories.len() < 2) {
-        return None;
+        return Ok(None);
     }
     let grid = Grid::new(base);
     let candidates: Vec<Similarity> = match similarity {
@@ -573,12 +598,16 @@ pub fn calibrate(
     };
     let mut results = Vec::new();
     for s in candidates {
+        cancel.check()?;
         let recordings = record(conditions, ids, s, method);
         let scores: Vec<Scores> = grid
             .candidates
             .par_iter()
-            .map(|&params| score(&recordings, n, params))
-            .collect();
+            .map(|&params| {
+                cancel.check()?;
+                Ok(score(&recordings, n, params))
+            })
+            .collect::<Result<_, Cancelled>>()?;
         let (best, credited) = choose(&grid, &scores, method, target_precision);
         let mut params = grid.candidates[best];
         let mut chosen = scores[best].clone();
@@ -629,7 +658,7 @@ pub fn calibrate(
     };
     let (s, params, chosen, defaults, trajectories) = results.swap_remove(pick);
     let bounded = matches!(method, Method::BlockedBound | Method::BlockedBoundPlateau);
-    Some(Calibration {
+    Ok(Some(Calibration {
         params,
         similarity: Some(s),
         method,
@@ -643,7 +672,7 @@ pub fn calibrate(
         similarities,
         trajectories,
         candidates: grid.candidates.len(),
-    })
+    }))
 }
 
 #[cfg(test)]

@@ -12,13 +12,15 @@
 //!   phase-estimated horizon (the predicted trajectory) is reported beside it as
 //!   `rollout_final_*`.
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::baseline::{Baselines, Labelled, dtw_1nn, metrics as baseline_metrics};
+use super::baseline::{Baselines, Labelled, dtw_1nn_answers, metrics as baseline_metrics};
 use super::folds::{Split, split};
 use super::{
     ConditionMetrics, FRACTIONS, ReplayOutcome, Timing, classification_metrics, replay, timing,
 };
+use crate::cancel::{Cancel, Cancelled};
 use crate::classify::kinematics::trajectory_velocities;
 use crate::classify::{DecisionParams, Similarity};
 use crate::dataset::TrainingSet;
@@ -166,12 +168,20 @@ pub enum EvaluateError {
         "a time-ordered split needs 2 trajectories in every condition (the smallest has {max})"
     )]
     Ordered { max: usize },
+    #[error("the evaluation was cancelled")]
+    Cancelled,
     #[error("fold {fold}: {source}")]
     Fit {
         fold: usize,
         #[source]
         source: ModelError,
     },
+}
+
+impl From<Cancelled> for EvaluateError {
+    fn from(_: Cancelled) -> Self {
+        Self::Cancelled
+    }
 }
 
 /// Index of each test condition in `known` (by label), or the error naming the first unknown one.
@@ -216,6 +226,8 @@ pub struct Accumulator {
     first: Option<(Vec<String>, Similarity, bool, Option<usize>)>,
     /// DTW-1NN hits per test trajectory, when baselines are asked for.
     baseline_hits: Option<Vec<[bool; 5]>>,
+    /// Checked before each test trajectory (and each baseline one).
+    cancel: Cancel,
 }
 
 impl Accumulator {
@@ -282,11 +294,20 @@ impl Accumulator {
                     poses,
                 })
                 .collect();
-            hits.extend(dtw_1nn(&training, &labelled));
+            let cancel = &self.cancel;
+            let answers = labelled
+                .par_iter()
+                .map(|t| {
+                    cancel.check()?;
+                    Ok(dtw_1nn_answers(&training, t.poses).map(|a| a == t.truth))
+                })
+                .collect::<Result<Vec<_>, Cancelled>>()?;
+            hits.extend(answers);
         }
         let mut rollout = Vec::new();
         for (c, &truth) in test.conditions.iter().zip(&truths) {
             for traj in &c.trajectories {
+                self.cancel.check()?;
                 let packed: Vec<PackedPose> = traj.poses.iter().map(Pose::packed).collect();
                 let mut outcome = replay(&classifier, params, &traj.t, &packed, truth);
                 let spread = model.conditions[truth].final_pose_spread;
@@ -427,7 +448,20 @@ pub fn evaluate(
     params: DecisionParams,
     baselines: bool,
 ) -> Result<Report, EvaluateError> {
+    evaluate_until(model, test, params, baselines, &Cancel::new())
+}
+
+/// [`evaluate`], stopping with [`EvaluateError::Cancelled`] before the next test trajectory
+/// once `cancel` is cancelled.
+pub fn evaluate_until(
+    model: &Model,
+    test: &TrainingSet,
+    params: DecisionParams,
+    baselines: bool,
+    cancel: &Cancel,
+) -> Result<Report, EvaluateError> {
     let mut acc = Accumulator::new(baselines);
+    acc.cancel = cancel.clone();
     acc.add(model, test, params)?;
     acc.report()
 }

@@ -14,6 +14,9 @@
 //! the jitter rule, at the starts, along the optimisation and at the fitted
 //! hyperparameters on the model inputs; otherwise it refits with `product`. The choice and
 //! its reason are recorded in [`ConditionGp::kernel_reason`].
+//!
+//! A fit given a [`Cancel`] token stops with [`GpError::Cancelled`] at the next condition,
+//! output or optimiser evaluation after the token is cancelled.
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -31,6 +34,7 @@ use super::model::{ConditionGp, ConditionGpDoc};
 use super::sparse::{SparseGp, SparseOptions};
 use super::subsample::{Subsample, stride_indices};
 use super::{GpError, OUTPUTS};
+use crate::cancel::{Cancel, Cancelled};
 use crate::dataset::{Condition, TrainingSet, Trajectory};
 use crate::geometry::{PackedPose, Pose, d_mag_packed, velocity_targets};
 
@@ -198,12 +202,23 @@ pub fn fit_condition(
     fit_condition_with(label, condition, opts, &|| {})
 }
 
-/// Fits every condition of a training set, in parallel over conditions and outputs.
-/// `progress` receives the finished fraction in `[0, 1]`, non-decreasing.
+/// [`fit_conditions_until`] with a token nobody cancels.
 pub fn fit_conditions(
     set: &TrainingSet,
     opts: &FitOptions,
     progress: &(dyn Fn(f64) + Sync),
+) -> Result<Vec<ConditionGp>, GpError> {
+    fit_conditions_until(set, opts, progress, &Cancel::new())
+}
+
+/// Fits every condition of a training set, in parallel over conditions and outputs.
+/// `progress` receives the finished fraction in `[0, 1]`, non-decreasing. Stops with
+/// [`GpError::Cancelled`] once `cancel` is cancelled.
+pub fn fit_conditions_until(
+    set: &TrainingSet,
+    opts: &FitOptions,
+    progress: &(dyn Fn(f64) + Sync),
+    cancel: &Cancel,
 ) -> Result<Vec<ConditionGp>, GpError> {
     validate(opts)?;
     let total = AtomicUsize::new(OUTPUTS * set.conditions.len());
@@ -226,7 +241,7 @@ pub fn fit_conditions(
     let models = set
         .conditions
         .par_iter()
-        .map(|c| fit_condition_inner(&c.label, c, opts, &tick, &retry))
+        .map(|c| fit_condition_inner(&c.label, c, opts, &tick, &retry, cancel))
         .collect::<Result<Vec<_>, _>>()?;
     progress(1.0);
     Ok(models)
@@ -239,7 +254,7 @@ fn fit_condition_with(
     tick: &(dyn Fn() + Sync),
 ) -> Result<ConditionGp, GpError> {
     validate(opts)?;
-    fit_condition_inner(label, condition, opts, tick, &|| {})
+    fit_condition_inner(label, condition, opts, tick, &|| {}, &Cancel::new())
 }
 
 fn fit_condition_inner(
@@ -248,9 +263,12 @@ fn fit_condition_inner(
     opts: &FitOptions,
     tick: &(dyn Fn() + Sync),
     retry: &(dyn Fn() + Sync),
+    cancel: &Cancel,
 ) -> Result<ConditionGp, GpError> {
+    cancel.check()?;
     let data = condition_data(label, condition, opts.dedup, opts.resample_hz)?;
-    let gp = fit_exact(label, &data, opts, tick, retry)?;
+    let gp = fit_exact(label, &data, opts, tick, retry, cancel)?;
+    cancel.check()?;
     match &opts.sparse {
         Some(sparse) => with_sparse(gp, &data, sparse),
         None => Ok(gp),
@@ -288,6 +306,7 @@ fn fit_exact(
     opts: &FitOptions,
     tick: &(dyn Fn() + Sync),
     retry: &(dyn Fn() + Sync),
+    cancel: &Cancel,
 ) -> Result<ConditionGp, GpError> {
     let m = opts.max_points.unwrap_or(usize::MAX);
     let idx = opts.subsample.indices(&data.inputs, m);
@@ -301,7 +320,7 @@ fn fit_exact(
         targets,
     };
     match opts.kernel {
-        KernelKind::Auto => match prepared.fit(KernelKind::Paper, opts, tick) {
+        KernelKind::Auto => match prepared.fit(KernelKind::Paper, opts, tick, cancel) {
             Ok(mut gp) => {
                 gp.doc.kernel_reason = format!(
                     "auto: paper kernel kept, all {OUTPUTS} Gram matrices factored within the \
@@ -321,7 +340,7 @@ fn fit_exact(
                     "the paper kernel's Gram matrix of output {output} did not factor within the \
                      jitter rule (pivot {smallest_pivot:e} with jitter {largest_jitter:e})"
                 );
-                match prepared.fit(KernelKind::Product, opts, tick) {
+                match prepared.fit(KernelKind::Product, opts, tick, cancel) {
                     Ok(mut gp) => {
                         gp.doc.kernel_reason = format!("auto: product kernel, {paper_failure}");
                         Ok(gp)
@@ -334,7 +353,7 @@ fn fit_exact(
                         ..
                     }) => {
                         retry();
-                        let mut gp = prepared.fit(KernelKind::Chordal, opts, tick)?;
+                        let mut gp = prepared.fit(KernelKind::Chordal, opts, tick, cancel)?;
                         gp.doc.kernel_reason = format!(
                             "auto: chordal kernel, {paper_failure}, and the product kernel's of \
                              output {output} neither (pivot {smallest_pivot:e})"
@@ -347,7 +366,7 @@ fn fit_exact(
             Err(e) => Err(e),
         },
         kind => {
-            let mut gp = prepared.fit(kind, opts, tick)?;
+            let mut gp = prepared.fit(kind, opts, tick, cancel)?;
             gp.doc.kernel_reason = format!("{kind:?} kernel requested").to_lowercase();
             Ok(gp)
         }
@@ -377,6 +396,7 @@ impl Prepared<'_> {
         kind: KernelKind,
         opts: &FitOptions,
         tick: &(dyn Fn() + Sync),
+        cancel: &Cancel,
     ) -> Result<ConditionGp, GpError> {
         let kernel = kernel_for(kind).ok_or_else(|| GpError::InvalidOptions {
             reason: "auto is not a covariance function".into(),
@@ -396,8 +416,9 @@ impl Prepared<'_> {
             .map(|o| {
                 let y: Vec<f64> = self.targets.iter().map(|t| t[o]).collect();
                 let y_hyper: Vec<f64> = hyper_idx.iter().map(|&i| y[i]).collect();
-                let theta = optimise(kernel, &hyper_feats, &y_hyper, opts)
+                let theta = optimise_until(kernel, &hyper_feats, &y_hyper, opts, cancel)?
                     .map_err(|f| self.not_pd(o, f.smallest_pivot, f.largest_jitter))?;
+                cancel.check()?;
                 let fit = final_factor(kernel, model_feats, &y, theta)
                     .map_err(|f| self.not_pd(o, f.smallest_pivot, f.largest_jitter))?;
                 tick();
@@ -543,6 +564,21 @@ pub fn optimise(
     y: &[f64],
     opts: &FitOptions,
 ) -> Result<Vec<f64>, super::cholesky::JitterFailure> {
+    match optimise_until(kernel, feats, y, opts, &Cancel::new()) {
+        Ok(result) => result,
+        Err(Cancelled) => unreachable!("a fresh token is never cancelled"),
+    }
+}
+
+/// [`optimise`], stopping with [`Cancelled`] at the first objective evaluation after `cancel`
+/// is cancelled (the optimiser sees a non-finite value there and gives up at once).
+pub fn optimise_until(
+    kernel: &dyn Kernel,
+    feats: &PairFeatures,
+    y: &[f64],
+    opts: &FitOptions,
+    cancel: &Cancel,
+) -> Result<Result<Vec<f64>, super::cholesky::JitterFailure>, Cancelled> {
     let (lo, hi) = log_bounds(kernel);
     let mut ws = LmlWorkspace::new(feats.n);
     let lbfgs = LbfgsbOptions {
@@ -552,7 +588,11 @@ pub fn optimise(
     let mut best: Option<(f64, Vec<f64>)> = None;
     let mut last_failure = None;
     for theta0 in starts(kernel, feats, y, opts.starts) {
+        cancel.check()?;
         let objective = |theta: &[f64], grad: &mut [f64]| -> f64 {
+            if cancel.is_cancelled() {
+                return f64::NAN;
+            }
             match log_marginal_likelihood(kernel, feats, y, theta, true, &mut ws) {
                 Ok(v) => {
                     for (g, d) in grad.iter_mut().zip(&v.grad) {
@@ -567,13 +607,14 @@ pub fn optimise(
             }
         };
         let r = minimize(objective, &theta0, &lo, &hi, &lbfgs);
+        cancel.check()?;
         if r.f.is_finite() && best.as_ref().is_none_or(|(f, _)| r.f < *f) {
             best = Some((r.f, r.x));
         }
     }
-    match (best, last_failure) {
+    Ok(match (best, last_failure) {
         (Some((_, x)), _) => Ok(x),
         (None, Some(f)) => Err(f),
         (None, None) => Ok(starts(kernel, feats, y, 1).swap_remove(0)),
-    }
+    })
 }

@@ -30,7 +30,7 @@ pub mod model;
 pub mod sparse;
 pub mod subsample;
 
-pub use fit::{FitOptions, fit_condition, fit_conditions};
+pub use fit::{FitOptions, fit_condition, fit_conditions, fit_conditions_until};
 pub use kernel::{Hyperparameters, Kernel, KernelKind, kernel_value};
 pub use model::{ConditionGp, PredictScratch, Prediction};
 pub use sparse::{SparseGp, SparseMethod, SparseOptions};
@@ -76,6 +76,15 @@ pub enum GpError {
     /// A stored model is inconsistent (sizes, non-finite numbers).
     #[error("stored model {condition:?} is inconsistent: {reason}")]
     InvalidModel { condition: String, reason: String },
+    /// The fit or rebuild was cancelled ([`crate::cancel`]).
+    #[error("cancelled")]
+    Cancelled,
+}
+
+impl From<crate::cancel::Cancelled> for GpError {
+    fn from(_: crate::cancel::Cancelled) -> Self {
+        Self::Cancelled
+    }
 }
 
 #[cfg(test)]

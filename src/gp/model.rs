@@ -136,7 +136,11 @@ impl TryFrom<ConditionGpDoc> for ConditionGp {
 
     /// Rebuilds the factors with the recorded jitter (falling back to the jitter rule if the
     /// recorded jitter no longer suffices, which only rounding differences could cause).
+    /// Stops with [`GpError::Cancelled`] before the condition and before each output once the
+    /// reading thread's token ([`crate::cancel::current`]) is cancelled.
     fn try_from(mut doc: ConditionGpDoc) -> Result<Self, GpError> {
+        let cancel = crate::cancel::current();
+        cancel.check()?;
         let invalid = |reason: String| GpError::InvalidModel {
             condition: doc.label.clone(),
             reason,
@@ -184,6 +188,7 @@ impl TryFrom<ConditionGpDoc> for ConditionGp {
         let factors = (0..OUTPUTS)
             .into_par_iter()
             .map(|o| {
+                cancel.check()?;
                 let h = &doc.hyper[o];
                 let mut k = Mat::<f64>::zeros(n, n);
                 fill_gram_lower(kernel, h, &feats, h.sigma_n * h.sigma_n, &mut k);

@@ -4,6 +4,10 @@
 //!
 //! A place is taken ([`FitPool::reserve`]) before the model's record is written, so that a
 //! refused fit leaves nothing on disk.
+//!
+//! A fit runs with its model's cancellation token ([`ModelEntry::cancel`]): deleting the
+//! model or shutting down stops it at its next boundary ([`crate::cancel`]), and a cancelled
+//! fit writes nothing.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -181,17 +185,24 @@ fn run(job: &FitJob, registry: &Registry, metrics: &Metrics) {
             tracing::info!(model = %id, progress = format!("{:.0}%", 100.0 * p), "fitting");
         }
     };
+    let cancel = entry.cancel();
     let outcome = catch_unwind(AssertUnwindSafe(|| {
-        Model::fit(
+        Model::fit_until(
             &job.set.set,
             &record.name,
             record.options.clone(),
             &progress,
+            cancel,
         )
     }));
     let seconds = start.elapsed().as_secs_f64();
     let error = match outcome {
-        Ok(Ok(model)) => match registry.finish_fit(entry, model) {
+        Ok(Err(e)) if e.is_cancelled() => {
+            tracing::info!(model = %id, seconds, "fit cancelled (deleted or shutting down)");
+            return;
+        }
+        // The read back in `finish_fit` rebuilds the factors: it stops on the same token.
+        Ok(Ok(model)) => match cancel.scope(|| registry.finish_fit(entry, model)) {
             Ok(true) => {
                 metrics.fits_ready.fetch_add(1, Ordering::Relaxed);
                 tracing::info!(model = %id, seconds, "fit ready");

@@ -50,7 +50,8 @@ pub struct AppState {
     pub registry: Arc<Registry>,
     pub fits: FitPool,
     pub metrics: Arc<Metrics>,
-    pub compute: Semaphore,
+    /// Permits for CPU-heavy request work, each held until its blocking work has returned.
+    pub compute: Arc<Semaphore>,
     /// Permits for streaming sessions.
     pub sessions: Arc<Semaphore>,
     /// Permits for session rollouts (`Config::rollout_slots`).
@@ -147,7 +148,7 @@ impl Server {
         {
             allowed_hosts = allowed_hosts.also_on(rosbridge.local_addr()?);
         }
-        let compute = Semaphore::new(config.compute_slots.max(1));
+        let compute = Arc::new(Semaphore::new(config.compute_slots.max(1)));
         let sessions = Arc::new(Semaphore::new(config.max_sessions));
         let rollouts = Arc::new(Semaphore::new(config.rollout_slots.max(1)));
         let (shutdown, _) = tokio::sync::watch::channel(false);

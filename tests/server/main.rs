@@ -4,6 +4,7 @@
 
 mod auth;
 mod boundary;
+mod cancel;
 mod contract;
 mod crash;
 mod errors;

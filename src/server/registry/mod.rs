@@ -28,6 +28,7 @@ use std::sync::{Arc, Mutex, MutexGuard, RwLock, RwLockReadGuard, RwLockWriteGuar
 
 use serde::{Deserialize, Serialize};
 
+use crate::cancel::Cancel;
 use crate::dataset::{Format, Limits, Summary, TrainingSet, read_training_set};
 use crate::model::memory::{Budget, Counts, OverBudget};
 use crate::model::{Model, ModelOptions, ReadyModel};
@@ -126,6 +127,8 @@ pub struct ModelEntry {
     deleted: AtomicBool,
     /// Estimated resident bytes of the served model ([`crate::model::memory`]); 0 until ready.
     memory_bytes: AtomicU64,
+    /// Cancelled when the model is deleted or the registry closes: a running fit stops.
+    cancel: Cancel,
 }
 
 impl ModelEntry {
@@ -142,6 +145,7 @@ impl ModelEntry {
             progress: AtomicU64::new(f64::to_bits(progress)),
             deleted: AtomicBool::new(false),
             memory_bytes: AtomicU64::new(0),
+            cancel: Cancel::new(),
         }
     }
 
@@ -172,6 +176,11 @@ impl ModelEntry {
 
     pub fn is_deleted(&self) -> bool {
         self.deleted.load(Ordering::Relaxed)
+    }
+
+    /// The token a fit of this model runs with: cancelled on deletion and at shutdown.
+    pub fn cancel(&self) -> &Cancel {
+        &self.cancel
     }
 
     /// Estimated resident bytes of the served model (0 when none is served).
@@ -433,6 +442,7 @@ impl Registry {
         remove(&self.record_path(id))?;
         remove(&self.model_path(id))?;
         entry.deleted.store(true, Ordering::Relaxed);
+        entry.cancel.cancel();
         self.release(entry.memory_bytes.swap(0, Ordering::Relaxed));
         drop(writing);
         write(&self.models).remove(id);
@@ -511,8 +521,8 @@ impl Registry {
         Ok(true)
     }
 
-    /// At shutdown: marks every queued or running fit `interrupted` and discards any fit that
-    /// finishes later. Returns the ids marked.
+    /// At shutdown: marks every queued or running fit `interrupted`, cancels it, and discards
+    /// any fit that finishes later. Returns the ids marked.
     pub fn close(&self) -> Vec<String> {
         // First, so that a fit finishing meanwhile cannot turn a marked record back to ready.
         self.closing.store(true, Ordering::Relaxed);
@@ -523,6 +533,7 @@ impl Registry {
             if entry.is_deleted() || !matches!(next.status, Status::Queued | Status::Fitting) {
                 continue;
             }
+            entry.cancel.cancel();
             next.status = Status::Interrupted;
             next.error = Some("the server stopped before the fit finished".into());
             next.updated_at = now();

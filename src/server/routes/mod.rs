@@ -36,6 +36,7 @@ use tracing::Level;
 
 use super::AppState;
 use super::problem::{Kind, Problem, problem_fallback};
+use crate::cancel::Cancel;
 
 /// Shared state as handlers take it.
 pub type AppStateRef = State<Arc<AppState>>;
@@ -323,18 +324,39 @@ pub fn json<T: serde::Serialize>(status: StatusCode, value: &T) -> Response {
 }
 
 /// Runs CPU-heavy work on the blocking pool, at most `compute_slots` at a time.
+///
+/// The slot is held by the blocking work itself, so it is given back only when the work has
+/// returned, not when the request's future goes away. A request dropped by its timeout or by
+/// its client disconnecting cancels the token `work` receives; `work` checks it at its
+/// boundaries ([`crate::cancel`]) and returns early.
 pub async fn compute<T: Send + 'static>(
     state: &AppState,
-    work: impl FnOnce() -> T + Send + 'static,
+    work: impl FnOnce(&Cancel) -> T + Send + 'static,
 ) -> Result<T, Problem> {
-    let _permit = state
+    let permit = state
         .compute
-        .acquire()
+        .clone()
+        .acquire_owned()
         .await
         .map_err(|_| Problem::internal("the server is shutting down"))?;
-    tokio::task::spawn_blocking(work)
-        .await
-        .map_err(|e| Problem::internal(format!("the computation failed: {e}")))
+    let cancel = Cancel::new();
+    let _cancel_if_dropped = cancel.cancel_on_drop();
+    tokio::task::spawn_blocking(move || {
+        let _permit = permit;
+        work(&cancel)
+    })
+    .await
+    .map_err(|e| Problem::internal(format!("the computation failed: {e}")))
+}
+
+/// What a request answers when its work was cancelled: only its own timeout or its client
+/// going away cancels it, so this answer is never read by anyone waiting for it.
+pub fn cancelled() -> Problem {
+    Problem::new(
+        StatusCode::REQUEST_TIMEOUT,
+        Kind::Timeout,
+        "the request was cancelled before its work finished".to_string(),
+    )
 }
 
 /// Runs blocking file work on the blocking pool.

@@ -10,7 +10,9 @@ use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
 
 use super::training_sets::check_name;
-use super::{AppStateRef, blocking, body, compute, json, parse_json, require_media_type};
+use super::{
+    AppStateRef, blocking, body, cancelled, compute, json, parse_json, require_media_type,
+};
 use crate::classify::DecisionParams;
 use crate::classify::calibrate::Calibration;
 use crate::gp::{Hyperparameters, OUTPUTS};
@@ -266,7 +268,7 @@ pub async fn delete(state: AppStateRef, Path(id): Path<String>) -> Result<Respon
 /// `GET /v1/models/{id}/export`: the model file, as stored.
 pub async fn export(state: AppStateRef, Path(id): Path<String>) -> Result<Response, Problem> {
     let ready = find_ready(&state, &id)?;
-    let bytes = compute(&state, move || serde_json::to_vec(&ready.model))
+    let bytes = compute(&state, move |_| serde_json::to_vec(&ready.model))
         .await?
         .map_err(|e| Problem::internal(format!("cannot encode the model: {e}")))?;
     let disposition = format!("attachment; filename=\"{id}.model.json\"");
@@ -285,6 +287,20 @@ pub async fn export(state: AppStateRef, Path(id): Path<String>) -> Result<Respon
             .insert(header::CONTENT_DISPOSITION, v);
     }
     Ok(response)
+}
+
+fn not_a_model(e: ModelError) -> Problem {
+    match e {
+        ModelError::Version { .. } => {
+            Problem::invalid_field("/format_version".into(), e.to_string())
+        }
+        e if e.is_cancelled() => cancelled(),
+        other => Problem::new(
+            StatusCode::BAD_REQUEST,
+            Kind::InvalidModel,
+            format!("not a model file: {other}"),
+        ),
+    }
 }
 
 fn over_budget(e: OverBudget) -> Problem {
@@ -311,35 +327,29 @@ pub async fn import(
         check_name(name, "?name")?;
     }
     let registry = state.registry.clone();
-    let model = compute(&state, move || {
+    // One slot for the whole import: the factors are rebuilt while the file is read, the
+    // classifier's index when it is stored.
+    let entry = compute(&state, move |cancel| {
         // The version, then the declared sizes: nothing is built for a model over the budget.
-        Model::check_version(&bytes)?;
-        let needed = Counts::from_json(&bytes)?.bytes();
-        if let Err(e) = registry.admits(needed) {
-            return Ok(Err(e));
+        Model::check_version(&bytes).map_err(not_a_model)?;
+        let needed = Counts::from_json(&bytes)
+            .map_err(|e| not_a_model(e.into()))?
+            .bytes();
+        registry.admits(needed).map_err(over_budget)?;
+        let model = Model::from_json_until(&bytes, cancel).map_err(not_a_model)?;
+        drop(bytes);
+        model
+            .check()
+            .map_err(|e| Problem::invalid_field(e.pointer, e.message))?;
+        if cancel.is_cancelled() {
+            return Err(cancelled());
         }
-        let model = Model::from_json(&bytes)?;
-        Ok::<_, ModelError>(Ok(model))
+        registry
+            .import_model(model, query.name)
+            .map_err(|e| Problem::internal(format!("models directory: {e}")))?
+            .map_err(over_budget)
     })
-    .await?
-    .map_err(|e| match e {
-        ModelError::Version { .. } => {
-            Problem::invalid_field("/format_version".into(), e.to_string())
-        }
-        other => Problem::new(
-            StatusCode::BAD_REQUEST,
-            Kind::InvalidModel,
-            format!("not a model file: {other}"),
-        ),
-    })?
-    .map_err(over_budget)?;
-    model
-        .check()
-        .map_err(|e| Problem::invalid_field(e.pointer, e.message))?;
-    let registry = state.registry.clone();
-    let entry = blocking(move || registry.import_model(model, query.name))
-        .await?
-        .map_err(over_budget)?;
+    .await??;
     tracing::info!(model = %entry.id(), "model imported");
     let resource = ModelResource::of(&entry);
     let location = resource.links.self_.clone();

@@ -10,10 +10,10 @@ use axum::response::Response;
 use serde::{Deserialize, Serialize};
 
 use super::models::find_ready;
-use super::{AppStateRef, body, compute, json, parse_json, require_media_type};
+use super::{AppStateRef, body, cancelled, compute, json, parse_json, require_media_type};
 use crate::classify::{DecisionOverrides, Event};
 use crate::dataset::{Format, SampleDoc, read_training_set};
-use crate::evaluate::report::{EvaluateError, evaluate as evaluate_model};
+use crate::evaluate::report::{EvaluateError, evaluate_until};
 use crate::server::problem::{FieldError, Kind, Problem};
 use crate::session::{PredictionDoc, Session, StateDoc};
 
@@ -75,9 +75,10 @@ pub async fn evaluate(
         .with(&overrides)
         .map_err(|e| Problem::invalid_param("?", e))?;
     let limits = state.config.limits.limits();
-    let report = compute(&state, move || {
+    let report = compute(&state, move |cancel| {
         let test = read_training_set(&bytes, format, &limits).map_err(Problem::from)?;
-        evaluate_model(&ready.model, &test, params, baselines).map_err(|e| match e {
+        evaluate_until(&ready.model, &test, params, baselines, cancel).map_err(|e| match e {
+            EvaluateError::Cancelled => cancelled(),
             EvaluateError::UnknownLabel { index, .. } => {
                 Problem::invalid_field(format!("/conditions/{index}/label"), e.to_string())
             }
@@ -146,7 +147,7 @@ pub async fn predict(
         .with(&request.decision)
         .map_err(|e| Problem::invalid_param("/decision/", e))?;
     let n = request.samples.len() as u64;
-    let response = compute(&state, move || {
+    let response = compute(&state, move |_| {
         let mut session = Session::new(ready, params);
         let mut events = Vec::new();
         let mut errors = Vec::new();

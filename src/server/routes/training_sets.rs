@@ -80,7 +80,7 @@ pub async fn create(
         check_name(name, "?name")?;
     }
     let limits = state.config.limits.limits();
-    let mut set = compute(&state, move || read_training_set(&bytes, format, &limits))
+    let mut set = compute(&state, move |_| read_training_set(&bytes, format, &limits))
         .await?
         .map_err(Problem::from)?;
     if let Some(name) = query.name {

@@ -1,0 +1,272 @@
+//! Work that nobody waits for any more stops: a request dropped by its timeout or by its
+//! client, and a fit whose model is deleted. Measured on the real `handover serve` process,
+//! by the CPU time it spends afterwards (`/proc/<pid>/stat`, utime + stime).
+
+use std::io::Write as _;
+use std::net::TcpStream;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+
+use crate::support::{quick_options, small_set};
+
+/// A `handover serve` process on a free loopback port.
+pub struct Process {
+    child: Child,
+    pub base: String,
+    pub client: reqwest::Client,
+}
+
+impl Process {
+    pub async fn start(dir: &std::path::Path, args: &[&str]) -> Self {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .expect("free port")
+            .port();
+        let child = Command::new(env!("CARGO_BIN_EXE_handover"))
+            .args([
+                "serve",
+                "--addr",
+                &format!("127.0.0.1:{port}"),
+                "--log",
+                "warn",
+            ])
+            .arg("--models-dir")
+            .arg(dir)
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("server starts");
+        let base = format!("http://127.0.0.1:{port}");
+        let client = reqwest::Client::new();
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while client.get(format!("{base}/healthz")).send().await.is_err() {
+            assert!(Instant::now() < deadline, "server did not come up");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        Self {
+            child,
+            base,
+            client,
+        }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// CPU seconds the process has used (user + system).
+    pub fn cpu_seconds(&self) -> f64 {
+        let stat = std::fs::read_to_string(format!("/proc/{}/stat", self.pid())).expect("stat");
+        // Fields after the command name, which is in parentheses and may hold spaces.
+        let rest = &stat[stat.rfind(')').expect("comm") + 2..];
+        let fields: Vec<&str> = rest.split_whitespace().collect();
+        // utime and stime are fields 14 and 15 of the line, 12 and 13 after the name.
+        let ticks: u64 =
+            fields[11].parse::<u64>().expect("utime") + fields[12].parse::<u64>().expect("stime");
+        ticks as f64 / clock_ticks_per_second()
+    }
+
+    /// CPU seconds used over the next `window`.
+    pub async fn cpu_over(&self, window: Duration) -> f64 {
+        let before = self.cpu_seconds();
+        tokio::time::sleep(window).await;
+        self.cpu_seconds() - before
+    }
+
+    pub async fn post_json(&self, path: &str, body: &Value) -> (u16, Value) {
+        let response = self
+            .client
+            .post(format!("{}{path}", self.base))
+            .json(body)
+            .send()
+            .await
+            .expect("sent");
+        let status = response.status().as_u16();
+        (status, response.json().await.unwrap_or(Value::Null))
+    }
+
+    pub async fn get(&self, path: &str) -> (u16, Value) {
+        let response = self
+            .client
+            .get(format!("{}{path}", self.base))
+            .send()
+            .await
+            .expect("sent");
+        let status = response.status().as_u16();
+        (status, response.json().await.unwrap_or(Value::Null))
+    }
+
+    /// A fitted model of `set` with `options`; returns its id.
+    pub async fn fitted(&self, set: &Value, options: Value) -> String {
+        let (status, created) = self.post_json("/v1/training-sets", set).await;
+        assert_eq!(status, 201, "{created}");
+        let (status, model) = self
+            .post_json(
+                "/v1/models",
+                &json!({ "training_set": created["id"], "options": options }),
+            )
+            .await;
+        assert_eq!(status, 202, "{model}");
+        let id = model["id"].as_str().expect("id").to_string();
+        let deadline = Instant::now() + Duration::from_secs(120);
+        loop {
+            let (_, model) = self.get(&format!("/v1/models/{id}")).await;
+            match model["status"].as_str() {
+                Some("ready") => return id,
+                Some("queued" | "fitting") => {}
+                other => panic!("fit ended {other:?}: {model}"),
+            }
+            assert!(Instant::now() < deadline, "fit did not finish");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// `sysconf(_SC_CLK_TCK)`: 100 on every Linux this runs on (`getconf CLK_TCK` says so).
+fn clock_ticks_per_second() -> f64 {
+    let out = Command::new("getconf").arg("CLK_TCK").output();
+    out.ok()
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap_or(100.0)
+}
+
+/// A test set whose evaluation with the DTW-1NN baseline takes the server many CPU seconds.
+fn slow_test_set() -> Value {
+    serde_json::to_value(small_set(21, 2, 40)).expect("doc")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn timed_out_evaluations_stop_and_hold_their_slot_until_they_do() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let server = Process::start(
+        dir.path(),
+        &["--compute-slots", "1", "--request-timeout-s", "2"],
+    )
+    .await;
+    let set = serde_json::to_value(small_set(20, 2, 12)).expect("doc");
+    let id = server.fitted(&set, quick_options()).await;
+    let test = slow_test_set();
+    let path = format!("/v1/models/{id}/evaluate?baselines=true");
+
+    // Six at once, each longer than the timeout: every one gets 408.
+    let start = Instant::now();
+    let replies = futures_util::future::join_all((0..6).map(|_| server.post_json(&path, &test)));
+    for (status, body) in replies.await {
+        assert_eq!(status, 408, "{body}");
+    }
+    assert!(start.elapsed() < Duration::from_secs(10));
+    // Within a second of the last 408 the work has stopped: the server is idle.
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let spent = server.cpu_over(Duration::from_secs(3)).await;
+    assert!(
+        spent < 0.5,
+        "the server spent {spent:.2} CPU-s in the 3 s after every request had timed out"
+    );
+
+    // A client that hangs up mid-evaluation stops it too.
+    let body = serde_json::to_vec(&test).expect("encode");
+    let addr = server.base.trim_start_matches("http://").to_string();
+    let mut tcp = TcpStream::connect(&addr).expect("connect");
+    write!(
+        tcp,
+        "POST {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\n\
+         Content-Length: {}\r\n\r\n",
+        body.len()
+    )
+    .expect("head");
+    tcp.write_all(&body).expect("body");
+    let busy = server.cpu_over(Duration::from_secs(1)).await;
+    assert!(busy > 0.2, "the evaluation did not start ({busy:.2} CPU-s)");
+    drop(tcp);
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let spent = server.cpu_over(Duration::from_secs(2)).await;
+    assert!(
+        spent < 0.4,
+        "the server spent {spent:.2} CPU-s in the 2 s after its client hung up"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn deleting_a_running_fit_stops_it_within_a_second_and_leaves_nothing() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let server = Process::start(dir.path(), &[]).await;
+    let set = serde_json::to_value(small_set(22, 3, 16)).expect("doc");
+    let (status, created) = server.post_json("/v1/training-sets", &set).await;
+    assert_eq!(status, 201, "{created}");
+    // Long enough to be still running when deleted (tens of seconds here).
+    let options =
+        json!({ "fit": { "max_points": 1500, "hyper_points": 500, "starts": 4, "max_iter": 300 } });
+    let (status, model) = server
+        .post_json(
+            "/v1/models",
+            &json!({ "training_set": created["id"], "options": options }),
+        )
+        .await;
+    assert_eq!(status, 202, "{model}");
+    let id = model["id"].as_str().expect("id").to_string();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let (_, model) = server.get(&format!("/v1/models/{id}")).await;
+        if model["status"] == "fitting" {
+            break;
+        }
+        assert_eq!(model["status"], "queued", "{model}");
+        assert!(Instant::now() < deadline, "the fit did not start");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let busy = server.cpu_over(Duration::from_secs(1)).await;
+    assert!(busy > 0.2, "the fit is not computing ({busy:.2} CPU-s)");
+
+    let deleted = server
+        .client
+        .delete(format!("{}/v1/models/{id}", server.base))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(deleted.status().as_u16(), 204);
+    let at = Instant::now();
+    loop {
+        let metrics = server
+            .client
+            .get(format!("{}/metrics", server.base))
+            .send()
+            .await
+            .expect("sent")
+            .text()
+            .await
+            .expect("text");
+        if metrics.lines().any(|l| l == "handover_fits_running 0") {
+            break;
+        }
+        assert!(
+            at.elapsed() < Duration::from_secs(1),
+            "the fit still runs 1 s after its model was deleted"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let spent = server.cpu_over(Duration::from_secs(2)).await;
+    assert!(spent < 0.3, "{spent:.2} CPU-s after the fit stopped");
+    // Nothing of it is left or comes back.
+    let (status, _) = server.get(&format!("/v1/models/{id}")).await;
+    assert_eq!(status, 404);
+    let (_, list) = server.get("/v1/models").await;
+    assert_eq!(list["items"], json!([]), "{list}");
+    let left: Vec<String> = std::fs::read_dir(dir.path())
+        .expect("dir")
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|name| name.contains(&id))
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+}
