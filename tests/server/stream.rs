@@ -547,3 +547,44 @@ async fn a_revoked_nomination_is_sent_cleared_and_may_be_made_again() {
     assert!(again["step"].as_u64().unwrap() > revocation["step"].as_u64().unwrap());
     server.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_message_over_1_mib_is_answered_with_close_1009() {
+    let dir = demo_dir();
+    let server = TestServer::start(dir.path()).await;
+    let over = "x".repeat((1 << 20) + 10);
+
+    // A session: the close frame 1009 arrives, not a dropped connection.
+    let mut socket = connect(&server, "").await;
+    let hello = next_json(&mut socket).await;
+    assert_eq!(hello["type"], "session");
+    assert_eq!(hello["max_message_bytes"], 1 << 20);
+    let _ = socket.send(Message::Text(over.clone().into())).await;
+    assert_eq!(next_close(&mut socket).await, Some(CloseCode::Size));
+
+    // A watcher of a session, the same.
+    let mut session = connect(&server, "").await;
+    next_json(&mut session).await;
+    let listed = server.get("/v1/sessions").await.json();
+    let id = listed["items"][0]["id"].as_str().expect("id").to_string();
+    let url = format!(
+        "{}/v1/sessions/{id}/watch",
+        server.base.replace("http://", "ws://")
+    );
+    let (mut watcher, _) = tokio_tungstenite::connect_async(url)
+        .await
+        .expect("connect watcher");
+    assert_eq!(next_json(&mut watcher).await["type"], "watching");
+    let _ = watcher.send(Message::Text(over.into())).await;
+    assert_eq!(next_close(&mut watcher).await, Some(CloseCode::Size));
+
+    // Messages up to the limit are still read (and answered as JSON errors).
+    let at_limit = format!("\"{}\"", "y".repeat((1 << 20) - 2));
+    session
+        .send(Message::Text(at_limit.into()))
+        .await
+        .expect("send");
+    assert_eq!(next_json(&mut session).await["type"], "error");
+    session.close(None).await.expect("close");
+    server.stop().await;
+}

@@ -195,11 +195,6 @@ def test_close_codes_are_exceptions(server, start_server, train_json) -> None:
         assert going.value.code == 1001
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the server drops the connection after the header of a frame over 1 MiB, without "
-    "the documented 1009 close frame: the client sees 1006 (ConnectionLost)",
-)
 def test_a_message_over_1_mib_closes_with_1009(server) -> None:
     with Client(server.url) as client, client.stream("demo") as session:
         session.send_raw("x" * ((1 << 20) + 10))

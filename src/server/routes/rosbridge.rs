@@ -51,8 +51,9 @@ async fn serve_socket(socket: WebSocket, state: Arc<AppState>) {
         rollouts: state.rollouts.clone(),
         samples_total: &metrics.samples_total,
     };
-    let (incoming, outgoing) = split(socket);
-    rosbridge::run(incoming, outgoing, &bridge, state.shutdown.subscribe()).await;
+    let (incoming, mut outgoing, too_big) = split(socket);
+    rosbridge::run(incoming, &mut outgoing, &bridge, state.shutdown.subscribe()).await;
+    too_big.close(&mut outgoing).await;
     metrics.sessions_active.fetch_sub(1, Ordering::Relaxed);
     tracing::info!("rosbridge connection closed");
 }

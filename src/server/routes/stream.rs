@@ -5,9 +5,12 @@
 //!
 //! Every upgraded connection holds one of the `HANDOVER_MAX_SESSIONS` permits until its loop
 //! has sent its close frame, so that shutdown can wait for all of them ([`crate::server`]).
+//!
+//! A message or frame over [`protocol::MAX_MESSAGE_BYTES`] ends the loop as a close would, and
+//! the adapter then sends the close 1009 ([`TooBig::close`]): the loops never see the error.
 
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use axum::extract::rejection::QueryRejection;
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
@@ -109,20 +112,67 @@ pub(super) fn session_permit(state: &AppStateRef) -> Result<OwnedSemaphorePermit
     })
 }
 
-/// A socket as the loops take it: a stream of [`Inbound`] and a sink of [`Outbound`] frames.
+/// Set when the client sent a message over the size limit; the stream then ended.
+#[derive(Debug, Clone, Default)]
+pub(super) struct TooBig(Arc<AtomicBool>);
+
+impl TooBig {
+    /// After the loop has returned: the close 1009, if a message was over the limit.
+    pub(super) async fn close<O: Sink<Outbound> + Unpin>(&self, outgoing: &mut O) {
+        if self.0.load(Ordering::Relaxed) {
+            let reason = format!(
+                "a message or frame is larger than {} bytes",
+                protocol::MAX_MESSAGE_BYTES
+            );
+            let close = Outbound::Close {
+                code: protocol::close::TOO_BIG,
+                reason,
+            };
+            let _ = tokio::time::timeout(CLOSE_SEND_TIMEOUT, outgoing.send(close)).await;
+        }
+    }
+}
+
+/// Longest the 1009 close may take to go out to a client that does not read.
+const CLOSE_SEND_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Whether a read error is a message or frame over the configured size.
+fn too_big(error: axum::Error) -> bool {
+    use tokio_tungstenite::tungstenite::Error;
+    matches!(
+        error.into_inner().downcast_ref::<Error>(),
+        Some(Error::Capacity(_))
+    )
+}
+
+/// A socket as the loops take it: a stream of [`Inbound`] and a sink of [`Outbound`] frames,
+/// and the flag of a message over the size limit (the stream ends with [`Inbound::Close`]
+/// there; send [`TooBig::close`] when the loop has returned).
 pub(super) fn split(
     socket: WebSocket,
 ) -> (
     impl Stream<Item = Inbound> + Unpin,
     impl Sink<Outbound> + Unpin,
+    TooBig,
 ) {
     let (sink, stream) = socket.split();
-    let incoming = stream.filter_map(|m| async move {
-        match m {
-            Ok(Message::Text(t)) => Some(Inbound::Text(t.as_str().to_owned())),
-            Ok(Message::Binary(_)) => Some(Inbound::Binary),
-            Ok(Message::Close(_)) | Err(_) => Some(Inbound::Close),
-            Ok(Message::Ping(_) | Message::Pong(_)) => None,
+    let flag = TooBig::default();
+    let seen = flag.clone();
+    let incoming = stream.filter_map(move |m| {
+        let seen = seen.clone();
+        async move {
+            match m {
+                Ok(Message::Text(t)) => Some(Inbound::Text(t.as_str().to_owned())),
+                Ok(Message::Binary(_)) => Some(Inbound::Binary),
+                Ok(Message::Close(_)) => Some(Inbound::Close),
+                Err(e) => {
+                    if too_big(e) {
+                        seen.0.store(true, Ordering::Relaxed);
+                    }
+                    Some(Inbound::Close)
+                }
+                Ok(Message::Ping(_) | Message::Pong(_)) => None,
+            }
         }
     });
     let outgoing = sink.with(|o: Outbound| async move {
@@ -134,7 +184,7 @@ pub(super) fn split(
             })),
         })
     });
-    (Box::pin(incoming), Box::pin(outgoing))
+    (Box::pin(incoming), Box::pin(outgoing), flag)
 }
 
 async fn serve_socket(
@@ -147,17 +197,18 @@ async fn serve_socket(
     metrics.sessions_active.fetch_add(1, Ordering::Relaxed);
     metrics.sessions_total.fetch_add(1, Ordering::Relaxed);
     tracing::info!(model = %options.model_id, "session opened");
-    let (incoming, outgoing) = split(socket);
+    let (incoming, mut outgoing, too_big) = split(socket);
     let model_id = options.model_id.clone();
     engine::run(
         incoming,
-        outgoing,
+        &mut outgoing,
         model,
         options,
         &metrics.samples_total,
         state.shutdown.subscribe(),
     )
     .await;
+    too_big.close(&mut outgoing).await;
     metrics.sessions_active.fetch_sub(1, Ordering::Relaxed);
     tracing::info!(model = %model_id, "session closed");
 }
@@ -229,15 +280,16 @@ pub async fn watch(
 async fn serve_watcher(socket: WebSocket, live: Arc<LiveSession>, state: Arc<AppState>) {
     let metrics = &state.metrics;
     metrics.watchers_active.fetch_add(1, Ordering::Relaxed);
-    let (incoming, outgoing) = split(socket);
+    let (incoming, mut outgoing, too_big) = split(socket);
     // A watcher that takes no frame for the idle timeout is dropped, as a session's client is.
     live::run_watcher(
         incoming,
-        outgoing,
+        &mut outgoing,
         live,
         state.config.session_idle_timeout,
         state.shutdown.subscribe(),
     )
     .await;
+    too_big.close(&mut outgoing).await;
     metrics.watchers_active.fetch_sub(1, Ordering::Relaxed);
 }
