@@ -52,7 +52,11 @@ info:
     - Fit queue: at most `HANDOVER_FIT_QUEUE` fits (default 8) wait for a worker; beyond that
       `POST /v1/models` answers 429.
     - Request time: at most `HANDOVER_REQUEST_TIMEOUT_S` seconds (default 120); slower
-      requests answer 408.
+      requests answer 408, and their evaluation, import or parse stops (within about a second)
+      instead of running on unseen. A client that hangs up stops its request's work the same
+      way.
+    - Bodies larger than 256 KiB (or of unannounced length) are read at most
+      `HANDOVER_COMPUTE_SLOTS` at a time; others wait before being read.
     - `POST /v1/models/{id}/predict` takes 1 to 20000 samples per request.
     - Training sets: at most 64 conditions, 1000 trajectories per condition, 20000 samples per
       trajectory and 2000000 samples in all; a validation error lists at most 100 issues and
@@ -489,7 +493,7 @@ paths:
       tags: [models]
       operationId: deleteModel
       summary: Delete a model
-      description: A running fit's result is discarded.
+      description: A running fit is stopped (within about a second) and nothing of it is kept.
       responses:
         '403':
           $ref: '#/components/responses/Forbidden'

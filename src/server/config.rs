@@ -70,7 +70,8 @@ pub struct Config {
         value_parser = seconds
     )]
     pub request_timeout: Duration,
-    /// Evaluations and predictions computed at the same time; others wait their turn.
+    /// Evaluations, predictions and imports computed at the same time, and large bodies
+    /// (over 256 KiB) read at the same time; others wait their turn.
     #[arg(long, env = "HANDOVER_COMPUTE_SLOTS", default_value = "2", value_parser = at_least_one)]
     pub compute_slots: usize,
     /// Origins allowed to call the API from a browser and to open WebSockets from a page

@@ -52,6 +52,9 @@ pub struct AppState {
     pub metrics: Arc<Metrics>,
     /// Permits for CPU-heavy request work, each held until its blocking work has returned.
     pub compute: Arc<Semaphore>,
+    /// Permits for reading a large request body (`compute_slots` of them), each held until
+    /// the work that reads the body has returned ([`routes::RequestBody`]).
+    pub large_bodies: Arc<Semaphore>,
     /// Permits for streaming sessions.
     pub sessions: Arc<Semaphore>,
     /// Permits for session rollouts (`Config::rollout_slots`).
@@ -149,6 +152,7 @@ impl Server {
             allowed_hosts = allowed_hosts.also_on(rosbridge.local_addr()?);
         }
         let compute = Arc::new(Semaphore::new(config.compute_slots.max(1)));
+        let large_bodies = Arc::new(Semaphore::new(config.compute_slots.max(1)));
         let sessions = Arc::new(Semaphore::new(config.max_sessions));
         let rollouts = Arc::new(Semaphore::new(config.rollout_slots.max(1)));
         let (shutdown, _) = tokio::sync::watch::channel(false);
@@ -160,6 +164,7 @@ impl Server {
                 fits,
                 metrics,
                 compute,
+                large_bodies,
                 sessions,
                 rollouts,
                 auth,

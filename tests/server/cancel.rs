@@ -1,5 +1,5 @@
-//! Work that nobody waits for any more stops: a request dropped by its timeout or by its
-//! client, and a fit whose model is deleted. Measured on the real `handover serve` process,
+//! Work that nobody waits for any more stops: an evaluation or import dropped by its timeout
+//! or by its client, and a fit whose model is deleted. Measured on the real `handover serve` process,
 //! by the CPU time it spends afterwards (`/proc/<pid>/stat`, utime + stime).
 
 use std::io::Write as _;
@@ -169,6 +169,7 @@ async fn timed_out_evaluations_stop_and_hold_their_slot_until_they_do() {
     // Within a second of the last 408 the work has stopped: the server is idle.
     tokio::time::sleep(Duration::from_secs(1)).await;
     let spent = server.cpu_over(Duration::from_secs(3)).await;
+    eprintln!("after six 408s: {spent:.2} CPU-s in 3 s");
     assert!(
         spent < 0.5,
         "the server spent {spent:.2} CPU-s in the 3 s after every request had timed out"
@@ -191,6 +192,7 @@ async fn timed_out_evaluations_stop_and_hold_their_slot_until_they_do() {
     drop(tcp);
     tokio::time::sleep(Duration::from_secs(1)).await;
     let spent = server.cpu_over(Duration::from_secs(2)).await;
+    eprintln!("after the client hung up: {spent:.2} CPU-s in 2 s");
     assert!(
         spent < 0.4,
         "the server spent {spent:.2} CPU-s in the 2 s after its client hung up"
@@ -247,6 +249,10 @@ async fn deleting_a_running_fit_stops_it_within_a_second_and_leaves_nothing() {
             .await
             .expect("text");
         if metrics.lines().any(|l| l == "handover_fits_running 0") {
+            eprintln!(
+                "fit stopped {} ms after the delete",
+                at.elapsed().as_millis()
+            );
             break;
         }
         assert!(
@@ -269,4 +275,53 @@ async fn deleting_a_running_fit_stops_it_within_a_second_and_leaves_nothing() {
         .filter(|name| name.contains(&id))
         .collect();
     assert!(left.is_empty(), "left behind: {left:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_timed_out_import_stops_rebuilding_the_model() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let server = Process::start(
+        dir.path(),
+        &["--compute-slots", "1", "--request-timeout-s", "2"],
+    )
+    .await;
+    let set = serde_json::to_value(small_set(24, 2, 3)).expect("doc");
+    let id = server
+        .fitted(
+            &set,
+            json!({"fit": {"max_points": 60, "hyper_points": 30}, "calibrate": false}),
+        )
+        .await;
+    let (status, model) = server.get(&format!("/v1/models/{id}/export")).await;
+    assert_eq!(status, 200);
+    // Three conditions of 2,000 GP inputs: six factorisations of 2,000 x 2,000 each, many
+    // CPU seconds to rebuild.
+    let first = model["conditions"][0].clone();
+    let input = first["gp"]["inputs"][0].clone();
+    let target = first["gp"]["targets"][0].clone();
+    let mut big = model.clone();
+    big["conditions"] = json!(
+        (0..3)
+            .map(|i| {
+                let mut c = first.clone();
+                c["label"] = json!(format!("c{i}"));
+                c["gp"]["inputs"] = json!(vec![input.clone(); 2000]);
+                c["gp"]["targets"] = json!(vec![target.clone(); 2000]);
+                c["gp"]["points_used"] = json!(2000);
+                c
+            })
+            .collect::<Vec<_>>()
+    );
+    let (status, body) = server.post_json("/v1/models/import", &big).await;
+    assert_eq!(status, 408, "{body}");
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let spent = server.cpu_over(Duration::from_secs(2)).await;
+    eprintln!("after the import timed out: {spent:.2} CPU-s in 2 s");
+    assert!(
+        spent < 0.3,
+        "the server spent {spent:.2} CPU-s in the 2 s after the import had timed out"
+    );
+    // Nothing of it was stored.
+    let (_, list) = server.get("/v1/models").await;
+    assert_eq!(list["items"].as_array().map(Vec::len), Some(1), "{list}");
 }

@@ -3,6 +3,7 @@
 //! ([`support::Spec::check`]).
 
 mod auth;
+mod bodies;
 mod boundary;
 mod cancel;
 mod contract;

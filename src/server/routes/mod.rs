@@ -18,13 +18,14 @@ use std::time::Instant;
 use axum::Router;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{MatchedPath, Request, State};
+use axum::extract::{FromRequest, MatchedPath, Request, State};
 use axum::handler::Handler;
 use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::MethodRouter;
 use serde::de::DeserializeOwned;
+use tokio::sync::OwnedSemaphorePermit;
 use tower::ServiceBuilder;
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::compression::CompressionLayer;
@@ -244,6 +245,69 @@ async fn track(State(state): AppStateRef, request: Request, next: Next) -> Respo
         start.elapsed().as_secs_f64(),
     );
     response
+}
+
+/// Bodies larger than this (or of unannounced length) are read only with one of the
+/// `compute_slots` body permits ([`AppState::large_bodies`]) and parsed on the blocking pool.
+pub const LARGE_BODY_BYTES: usize = 256 * 1024;
+
+/// A request body read into memory. A large one holds a body permit for as long as this value
+/// lives: move it into the blocking work that reads it, so that the permit is given back only
+/// when that work has returned and at most `compute_slots` large bodies are in memory at once.
+#[derive(Debug)]
+pub struct RequestBody {
+    pub bytes: Bytes,
+    _permit: Option<OwnedSemaphorePermit>,
+}
+
+impl RequestBody {
+    pub fn is_large(&self) -> bool {
+        self.bytes.len() > LARGE_BODY_BYTES
+    }
+}
+
+/// Reads the body of `request` (at most [`Config::max_body_bytes`](super::Config), 413
+/// beyond), first waiting for a body permit if it announces more than [`LARGE_BODY_BYTES`] or
+/// no length at all.
+pub async fn read_body(state: &AppState, request: Request) -> Result<RequestBody, Problem> {
+    let announced = request
+        .headers()
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.trim().parse::<u64>().ok());
+    let large = match announced {
+        Some(n) => n > LARGE_BODY_BYTES as u64,
+        None => !axum::body::HttpBody::is_end_stream(request.body()),
+    };
+    let permit = if large {
+        let permit = state
+            .large_bodies
+            .clone()
+            .acquire_owned()
+            .await
+            .map_err(|_| Problem::internal("the server is shutting down"))?;
+        Some(permit)
+    } else {
+        None
+    };
+    let raw = Bytes::from_request(request, &()).await;
+    Ok(RequestBody {
+        bytes: body(raw, state.config.max_body_bytes)?,
+        _permit: permit,
+    })
+}
+
+/// Parses a JSON body: a large one on the blocking pool, so that the async workers keep
+/// answering (`/healthz` among them) while it is parsed.
+pub async fn parse_json_body<T: DeserializeOwned + Send + 'static>(
+    body: RequestBody,
+) -> Result<T, Problem> {
+    if !body.is_large() {
+        return parse_json(&body.bytes);
+    }
+    tokio::task::spawn_blocking(move || parse_json(&body.bytes))
+        .await
+        .map_err(|e| Problem::internal(format!("parsing the body failed: {e}")))?
 }
 
 /// The request body, or a problem naming the limit it broke.

@@ -2,16 +2,15 @@
 
 use std::sync::Arc;
 
-use axum::body::Bytes;
-use axum::extract::rejection::{BytesRejection, QueryRejection};
-use axum::extract::{Path, Query};
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{Path, Query, Request};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
 
 use super::training_sets::check_name;
 use super::{
-    AppStateRef, blocking, body, cancelled, compute, json, parse_json, require_media_type,
+    AppStateRef, blocking, cancelled, compute, json, parse_json_body, read_body, require_media_type,
 };
 use crate::classify::DecisionParams;
 use crate::classify::calibrate::Calibration;
@@ -151,11 +150,10 @@ fn with_location(mut response: Response, location: &str) -> Response {
 pub async fn create(
     state: AppStateRef,
     headers: HeaderMap,
-    raw: Result<Bytes, BytesRejection>,
+    request: Request,
 ) -> Result<Response, Problem> {
     require_media_type(&headers, &["application/json"])?;
-    let bytes = body(raw, state.config.max_body_bytes)?;
-    let request: CreateModel = parse_json(&bytes)?;
+    let request: CreateModel = parse_json_body(read_body(&state, request).await?).await?;
     request
         .options
         .validate()
@@ -318,26 +316,27 @@ pub async fn import(
     state: AppStateRef,
     query: Result<Query<ImportQuery>, QueryRejection>,
     headers: HeaderMap,
-    raw: Result<Bytes, BytesRejection>,
+    request: Request,
 ) -> Result<Response, Problem> {
     let Query(query) = query.map_err(Problem::from)?;
     require_media_type(&headers, &["application/json"])?;
-    let bytes = body(raw, state.config.max_body_bytes)?;
     if let Some(name) = &query.name {
         check_name(name, "?name")?;
     }
+    let body = read_body(&state, request).await?;
     let registry = state.registry.clone();
     // One slot for the whole import: the factors are rebuilt while the file is read, the
     // classifier's index when it is stored.
     let entry = compute(&state, move |cancel| {
         // The version, then the declared sizes: nothing is built for a model over the budget.
-        Model::check_version(&bytes).map_err(not_a_model)?;
-        let needed = Counts::from_json(&bytes)
+        let bytes = &body.bytes;
+        Model::check_version(bytes).map_err(not_a_model)?;
+        let needed = Counts::from_json(bytes)
             .map_err(|e| not_a_model(e.into()))?
             .bytes();
         registry.admits(needed).map_err(over_budget)?;
-        let model = Model::from_json_until(&bytes, cancel).map_err(not_a_model)?;
-        drop(bytes);
+        let model = Model::from_json_until(bytes, cancel).map_err(not_a_model)?;
+        drop(body);
         model
             .check()
             .map_err(|e| Problem::invalid_field(e.pointer, e.message))?;

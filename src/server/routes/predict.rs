@@ -2,15 +2,14 @@
 //! streaming classifier, SPEC 7 metrics) and `POST /v1/models/{id}/predict` (a partial
 //! trajectory: classifier state, events, and the prediction once nominated).
 
-use axum::body::Bytes;
-use axum::extract::rejection::{BytesRejection, QueryRejection};
-use axum::extract::{Path, Query};
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{Path, Query, Request};
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::Response;
 use serde::{Deserialize, Serialize};
 
 use super::models::find_ready;
-use super::{AppStateRef, body, cancelled, compute, json, parse_json, require_media_type};
+use super::{AppStateRef, cancelled, compute, json, parse_json, read_body, require_media_type};
 use crate::classify::{DecisionOverrides, Event};
 use crate::dataset::{Format, SampleDoc, read_training_set};
 use crate::evaluate::report::{EvaluateError, evaluate_until};
@@ -57,7 +56,7 @@ pub async fn evaluate(
     Path(id): Path<String>,
     query: Result<Query<EvaluateQuery>, QueryRejection>,
     headers: HeaderMap,
-    raw: Result<Bytes, BytesRejection>,
+    request: Request,
 ) -> Result<Response, Problem> {
     let Query(query) = query.map_err(Problem::from)?;
     let overrides = query.overrides();
@@ -67,7 +66,6 @@ pub async fn evaluate(
         "text/csv" => Format::Csv,
         _ => Format::Json,
     };
-    let bytes = body(raw, state.config.max_body_bytes)?;
     let params = ready
         .model
         .options
@@ -75,8 +73,10 @@ pub async fn evaluate(
         .with(&overrides)
         .map_err(|e| Problem::invalid_param("?", e))?;
     let limits = state.config.limits.limits();
+    let body = read_body(&state, request).await?;
     let report = compute(&state, move |cancel| {
-        let test = read_training_set(&bytes, format, &limits).map_err(Problem::from)?;
+        let test = read_training_set(&body.bytes, format, &limits).map_err(Problem::from)?;
+        drop(body);
         evaluate_until(&ready.model, &test, params, baselines, cancel).map_err(|e| match e {
             EvaluateError::Cancelled => cancelled(),
             EvaluateError::UnknownLabel { index, .. } => {
@@ -125,29 +125,31 @@ pub async fn predict(
     state: AppStateRef,
     Path(id): Path<String>,
     headers: HeaderMap,
-    raw: Result<Bytes, BytesRejection>,
+    request: Request,
 ) -> Result<Response, Problem> {
     let ready = find_ready(&state, &id)?;
     require_media_type(&headers, &["application/json"])?;
-    let bytes = body(raw, state.config.max_body_bytes)?;
-    let request: PredictRequest = parse_json(&bytes)?;
-    if request.samples.is_empty() || request.samples.len() > MAX_PREDICT_SAMPLES {
-        return Err(Problem::invalid_field(
-            "/samples".into(),
-            format!(
-                "{} samples; a request has 1 to {MAX_PREDICT_SAMPLES}",
-                request.samples.len()
-            ),
-        ));
-    }
-    let params = ready
-        .model
-        .options
-        .decision
-        .with(&request.decision)
-        .map_err(|e| Problem::invalid_param("/decision/", e))?;
-    let n = request.samples.len() as u64;
-    let response = compute(&state, move |_| {
+    let body = read_body(&state, request).await?;
+    // Parsed in the slot, off the async workers.
+    let (n, response) = compute(&state, move |_| {
+        let request: PredictRequest = parse_json(&body.bytes)?;
+        drop(body);
+        if request.samples.is_empty() || request.samples.len() > MAX_PREDICT_SAMPLES {
+            return Err(Problem::invalid_field(
+                "/samples".into(),
+                format!(
+                    "{} samples; a request has 1 to {MAX_PREDICT_SAMPLES}",
+                    request.samples.len()
+                ),
+            ));
+        }
+        let params = ready
+            .model
+            .options
+            .decision
+            .with(&request.decision)
+            .map_err(|e| Problem::invalid_param("/decision/", e))?;
+        let n = request.samples.len() as u64;
         let mut session = Session::new(ready, params);
         let mut events = Vec::new();
         let mut errors = Vec::new();
@@ -178,11 +180,14 @@ pub async fn predict(
             return Err(problem);
         }
         let prediction = session.prediction();
-        Ok(PredictResponse {
-            state: session.state(),
-            events,
-            prediction,
-        })
+        Ok((
+            n,
+            PredictResponse {
+                state: session.state(),
+                events,
+                prediction,
+            },
+        ))
     })
     .await??;
     state

@@ -3,14 +3,12 @@
 
 use std::sync::Arc;
 
-use axum::body::Bytes;
-use axum::extract::rejection::BytesRejection;
-use axum::extract::{Path, Query};
+use axum::extract::{Path, Query, Request};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
 
-use super::{AppStateRef, blocking, body, compute, json, require_media_type};
+use super::{AppStateRef, blocking, compute, json, read_body, require_media_type};
 use crate::dataset::{ConditionSummary, Format, read_training_set};
 use crate::server::problem::{Kind, Problem};
 use crate::server::registry::StoredSet;
@@ -68,21 +66,23 @@ pub async fn create(
     state: AppStateRef,
     query: Result<Query<UploadQuery>, axum::extract::rejection::QueryRejection>,
     headers: HeaderMap,
-    raw: Result<Bytes, BytesRejection>,
+    request: Request,
 ) -> Result<Response, Problem> {
     let Query(query) = query.map_err(Problem::from)?;
     let format = match require_media_type(&headers, &["application/json", "text/csv"])?.as_str() {
         "text/csv" => Format::Csv,
         _ => Format::Json,
     };
-    let bytes = body(raw, state.config.max_body_bytes)?;
     if let Some(name) = &query.name {
         check_name(name, "?name")?;
     }
+    let body = read_body(&state, request).await?;
     let limits = state.config.limits.limits();
-    let mut set = compute(&state, move |_| read_training_set(&bytes, format, &limits))
-        .await?
-        .map_err(Problem::from)?;
+    let mut set = compute(&state, move |_| {
+        read_training_set(&body.bytes, format, &limits)
+    })
+    .await?
+    .map_err(Problem::from)?;
     if let Some(name) = query.name {
         set.name = name;
     }
