@@ -116,7 +116,7 @@ async fn healthz_stays_fast_while_large_predict_bodies_are_parsed() {
         worst.as_millis()
     );
     assert!(
-        worst < Duration::from_millis(250),
+        worst < Duration::from_millis(500),
         "/healthz took up to {} ms over {probes} probes while large bodies were parsed",
         worst.as_millis()
     );

@@ -479,3 +479,65 @@ async fn an_internal_error_names_the_request_id_and_not_its_cause() {
     assert!(!reply.text().contains("training-sets"), "{}", reply.text());
     server.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn extreme_finite_inputs_and_overlong_labels_are_refused_before_anything_is_fitted() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let server = TestServer::start(dir.path()).await;
+    let good = serde_json::to_value(small_set(31, 2, 3)).expect("doc");
+    let samples = |doc: &Value, c: usize, t: usize| -> Vec<Value> {
+        doc["conditions"][c]["trajectories"][t]["samples"]
+            .as_array()
+            .expect("samples")
+            .clone()
+    };
+    // A position of 1e308 m, a time of -1e308 s, two samples 5e-324 s apart, a label of 1 MB.
+    let mut bad = good.clone();
+    bad["conditions"][0]["trajectories"][1]["samples"][2]["position"][1] = json!(1e308);
+    bad["conditions"][0]["trajectories"][0]["samples"][0]["t"] = json!(-1e308);
+    let t1 = samples(&bad, 1, 0)[1]["t"].as_f64().expect("t");
+    bad["conditions"][1]["trajectories"][0]["samples"][2]["t"] = json!(t1 + 5e-324);
+    bad["conditions"][1]["label"] = json!("l".repeat(1 << 20));
+    let reply = server.post_json("/v1/training-sets", &bad).await;
+    let p = reply.problem(422, "validation");
+    let listed = pointers(&p);
+    for pointer in [
+        "/conditions/0/trajectories/1/samples/2/position/1",
+        "/conditions/0/trajectories/0/samples/0/t",
+        "/conditions/1/trajectories/0/samples/2/t",
+        "/conditions/1/label",
+    ] {
+        assert!(
+            listed.iter().any(|l| l == pointer),
+            "{pointer} not in {listed:?}"
+        );
+    }
+    assert_eq!(
+        server.get("/v1/training-sets").await.json()["items"],
+        json!([])
+    );
+
+    // The same samples to a ready model's predict: refused by sample, nothing served.
+    let set = server.upload(&small_set(31, 2, 3)).await;
+    let model = server.fit(&set, quick_options()).await;
+    assert_eq!(model["status"], "ready", "{model}");
+    let mut trajectory = samples(&good, 0, 0);
+    trajectory[3]["position"][0] = json!(-1e308);
+    trajectory[5]["t"] = json!(trajectory[4]["t"].as_f64().expect("t") + 5e-324);
+    let reply = server
+        .post_json(
+            &format!("/v1/models/{}/predict", model["id"].as_str().expect("id")),
+            &json!({ "samples": trajectory }),
+        )
+        .await;
+    let listed = pointers(&reply.problem(422, "validation"));
+    assert!(
+        listed.iter().any(|l| l.starts_with("/samples/3/position")),
+        "{listed:?}"
+    );
+    assert!(
+        listed.iter().any(|l| l.starts_with("/samples/5/t")),
+        "{listed:?}"
+    );
+    server.stop().await;
+}
