@@ -131,7 +131,7 @@ pub async fn predict(
     require_media_type(&headers, &["application/json"])?;
     let body = read_body(&state, request).await?;
     // Parsed in the slot, off the async workers.
-    let (n, response) = compute(&state, move |_| {
+    let (n, response) = compute(&state, move |cancel| {
         let request: PredictRequest = parse_json(&body.bytes)?;
         drop(body);
         if request.samples.is_empty() || request.samples.len() > MAX_PREDICT_SAMPLES {
@@ -154,6 +154,9 @@ pub async fn predict(
         let mut events = Vec::new();
         let mut errors = Vec::new();
         for (s, sample) in request.samples.iter().enumerate() {
+            if cancel.is_cancelled() {
+                return Err(cancelled());
+            }
             match session.push(sample) {
                 Ok(()) => events.extend(session.events()),
                 Err(issues) => errors.extend(issues.into_iter().map(|i| FieldError {
