@@ -147,7 +147,7 @@ fn slow_test_set() -> Value {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn timed_out_evaluations_stop_and_hold_their_slot_until_they_do() {
+async fn timed_out_evaluations_and_hung_up_clients_stop_their_work() {
     let dir = tempfile::tempdir().expect("tmp");
     let server = Process::start(
         dir.path(),
