@@ -3,7 +3,9 @@
 //! ([`support::Spec::check`]).
 
 mod auth;
+mod bodies;
 mod boundary;
+mod cancel;
 mod contract;
 mod crash;
 mod errors;
