@@ -11,7 +11,9 @@
 //!   exact GP and of sparse variants built from the same fit (same hyperparameters, same
 //!   classifier, so the same nominations), on the paper-scale synthetic set or `--data FILE`.
 //!   Split by id order: the first 60 % of each condition's trajectories train, the rest test.
-//!   The DTW-1NN classifier of the same split is reported beside it.
+//!   The DTW-1NN classifier of the same split is reported beside it. The decision thresholds
+//!   are the built-in defaults, or with `--calibrate` the default calibration's choice on the
+//!   training part (sets where the defaults nominate nothing have no post-nomination errors).
 //! - `rss --model FILE`: `VmRSS` of this process before and after reading a model file and
 //!   building its classifier (what a server holds per model).
 
@@ -208,7 +210,7 @@ fn print_row(name: &str, r: &Report) {
     );
 }
 
-fn accuracy_section(data: Option<&str>) {
+fn accuracy_section(data: Option<&str>, calibrate: bool) {
     let (set, fit) = match data {
         None => (paper_scale(), FitOptions::default()),
         Some(path) => {
@@ -247,8 +249,9 @@ fn accuracy_section(data: Option<&str>) {
             sparse: None,
             ..fit.clone()
         },
-        // Thresholds do not depend on the predictor; calibration would only cost time.
-        calibrate: false,
+        // Thresholds do not depend on the predictor: with `--calibrate` they are chosen once,
+        // on the exact fit, and every predictor is scored with them.
+        calibrate,
         ..ModelOptions::default()
     };
     let t0 = Instant::now();
@@ -349,7 +352,9 @@ fn main() {
     for s in sections {
         match s {
             "rollout" => rollout_section(),
-            "accuracy" => accuracy_section(value("--data")),
+            "accuracy" => {
+                accuracy_section(value("--data"), args.iter().any(|a| a == "--calibrate"))
+            }
             "rss" => rss_section(value("--model").expect("rss needs --model FILE")),
             _ => unreachable!(),
         }
