@@ -678,7 +678,9 @@ paths:
         then any eliminations and nominations, and after nomination the rollout of the
         nominated condition's GP. Query parameters override the model's decision parameters
         for this session. An unknown or unready model is refused before the upgrade (404,
-        409); so is a session beyond `HANDOVER_MAX_SESSIONS` (503). Every frame is JSON text.
+        409); so is a session beyond `HANDOVER_MAX_SESSIONS` (503 `too-many-sessions`), and
+        any new session while the server is over capacity (503 `overloaded`, see **Overload**).
+        Every frame is JSON text.
 
         **Client to server**
         - one sample: `{"t": 0.004, "position": [0.18, -0.22, 0.92], "orientation": [1, 0, 0, 0]}`
@@ -692,12 +694,14 @@ paths:
         **Server to client**, each with a `type`:
         - `session`, once on open: `{"type": "session", "model": "demo", "session_id": "s1", "conditions": ["b-r", ...],
           "decision": {...}, "max_batch": 1000, "max_message_bytes": 1048576,
-          "idle_timeout_s": 30, "max_messages_per_s": 1000, "prediction_refresh_steps": 24}`
+          "idle_timeout_s": 30, "max_messages_per_s": 1000, "prediction_refresh_steps": 24,
+          "max_reply_lag_ms": 100}`
           (`session_id` names the session in `GET /v1/sessions`; `max_messages_per_s` is the rate
-          limit below, 0 for none);
+          limit below, 0 for none; `max_reply_lag_ms` the lag bound of **Overload**, 0 for none);
         - `probabilities`, exactly one per accepted sample:
-          `{"type": "probabilities", "step": 12, "t": 0.05, "probabilities": {"b-r": 0.61, "t-r": 0.39}, "eliminated": ["b-u"]}`
-          (probabilities of the active conditions, eq. 12; `step` counts accepted samples from 1);
+          `{"type": "probabilities", "step": 12, "t": 0.05, "probabilities": {"b-r": 0.61, "t-r": 0.39}, "eliminated": ["b-u"], "server_us": 41}`
+          (probabilities of the active conditions, eq. 12; `step` counts accepted samples from 1;
+          `server_us`: microseconds from receiving the sample's message to encoding this reply);
         - `eliminated` / `nominated`, after the `probabilities` of the sample that caused them:
           `{"type": "nominated", "condition": "b-r", "rule": "window_nomination", "step": 131, "t": 0.546, "phase": 0.31}`;
         - `revoked` (only with `revoke_below > 0`), when the nominated condition's probability
@@ -712,12 +716,25 @@ paths:
         - `error`: `{"type": "error", "code": "invalid-sample", "message": "...", "step": 13, "field": "orientation"}`.
           Codes: `malformed-json`, `invalid-message`, `unknown-type`, `batch-too-large`,
           `invalid-sample` (with `step`, the step the sample would have had, and `field`),
-          `invalid-settings`, `settings-too-late`. The session goes on; a refused sample changes nothing.
+          `invalid-settings`, `settings-too-late`. The session goes on; a refused sample changes nothing;
+        - `lagging`, once when the replies fall behind (see **Overload**):
+          `{"type": "lagging", "step": 310, "lag_ms": 104.2, "max_lag_ms": 100, "close_lag_ms": 200, "grace_s": 1}`.
 
         **Close codes**: 1000 normal; 1001 server shutting down; 1003 a binary frame; 1009 a
         message over 1 MiB; 1011 internal error; 4408 no message for the idle timeout
         (`HANDOVER_SESSION_IDLE_TIMEOUT_S`, default 30 s); 4429 more samples (a batch counts its samples) or other messages per second than
-        `HANDOVER_MAX_MESSAGES_PER_S` (default 1000).
+        `HANDOVER_MAX_MESSAGES_PER_S` (default 1000); 1013 (try again later) the replies fell
+        too far behind (see **Overload**).
+
+        **Overload**: a reply's *lag* is how much later than the samples' own clock allows it
+        goes out: while the session finds no message waiting it is the receive-to-send time;
+        while messages are found queued it also counts how far the queue has grown against
+        the samples' `t` (of a batch, its newest sample's). A client that sends slower than its
+        clock is never late. Past `HANDOVER_MAX_REPLY_LAG_MS` (default 100 ms) the session is
+        sent one `lagging`; past twice that, or still past it 10x that after the warning, it is
+        closed with 1013 instead of that reply. A reply back under the bound ends the lagging
+        spell. The server is over capacity while at least one open session, and at least one
+        in ten, is lagging: new sessions get 503 `overloaded` with `Retry-After` until then.
 
         **Backpressure**: the session reads the next message only after its replies to the
         previous one are written; a client that does not read its replies stops being read
@@ -756,7 +773,7 @@ paths:
         '500':
           $ref: '#/components/responses/InternalError'
         '503':
-          description: The server holds its limit of concurrent sessions (`too-many-sessions`); retry later.
+          description: The server holds its limit of concurrent sessions (`too-many-sessions`), or is over capacity (`overloaded`); retry later.
           headers:
             Retry-After:
               description: Seconds to wait before trying again.
@@ -1226,6 +1243,7 @@ components:
         | `forbidden` | 403 | a `Host` not answered, or a WebSocket `Origin` not allowed |
         | `websocket-required` | 426 | a plain request to a WebSocket route |
         | `too-many-sessions` | 503 | the server holds its limit of streaming sessions and watchers |
+        | `overloaded` | 503 | the server is over capacity: one in ten open streaming sessions has late replies |
         | `internal` | 500 | an internal error |
         | `http` | any | any other error status produced below the handlers |
       required: [type, title, status, detail]
@@ -1247,6 +1265,7 @@ components:
             - urn:handover:problem:forbidden
             - urn:handover:problem:websocket-required
             - urn:handover:problem:too-many-sessions
+            - urn:handover:problem:overloaded
             - urn:handover:problem:no-route
             - urn:handover:problem:method-not-allowed
             - urn:handover:problem:model-not-ready

@@ -276,6 +276,9 @@ where
                 max_messages_per_s: 0,
                 rollouts: self.bridge.rollouts.clone(),
                 live: None,
+                // The connection multiplexes its sessions; their lag is not bounded.
+                lag: None,
+                capacity: None,
             };
             let samples_total = self.bridge.samples_total;
             let shutdown = self.shutdown.clone();

@@ -136,6 +136,18 @@ pub struct Config {
     /// session may send (0: no limit); beyond it the session is closed (code 4429).
     #[arg(long, env = "HANDOVER_MAX_MESSAGES_PER_S", default_value = "1000")]
     pub max_messages_per_s: u32,
+    /// Reply lag (how much later than the samples' own clock allows a `probabilities` reply
+    /// goes out) past which a streaming session gets a `lagging` warning, milliseconds; at
+    /// twice this, or still past it 10x this after the warning, the session is closed (code
+    /// 1013); 0: no bound. While one in ten open sessions lags, new ones get 503.
+    #[arg(
+        long = "max-reply-lag-ms",
+        env = "HANDOVER_MAX_REPLY_LAG_MS",
+        value_name = "MILLISECONDS",
+        default_value = "100",
+        value_parser = milliseconds
+    )]
+    pub max_reply_lag: Duration,
     /// Streaming-session rollouts computed at once over all sessions (0 counts as 1); a
     /// refresh that finds none free is skipped until one is (keeps the per-sample replies
     /// fast under load).
@@ -213,6 +225,14 @@ fn connection_count(s: &str) -> Result<usize, String> {
     match s.parse::<usize>() {
         Ok(n) if (1..=1_000_000).contains(&n) => Ok(n),
         Ok(_) => Err("must be between 1 and 1000000".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+fn milliseconds(s: &str) -> Result<Duration, String> {
+    match s.parse::<u64>() {
+        Ok(x) if x <= 3_600_000 => Ok(Duration::from_millis(x)),
+        Ok(_) => Err("must be at most an hour (3600000)".into()),
         Err(e) => Err(e.to_string()),
     }
 }
@@ -321,6 +341,7 @@ mod tests {
         assert_eq!(c.session_idle_timeout, Duration::from_secs(30));
         assert_eq!(c.prediction_refresh_steps, 24);
         assert_eq!(c.max_messages_per_s, 1000);
+        assert_eq!(c.max_reply_lag, Duration::from_millis(100));
         assert_eq!(c.rollout_slots, 1);
         assert!(c.api_tokens.is_empty() && c.api_token_file.is_none() && !c.auth_reads);
         assert_eq!(c.limits.limits(), Limits::default());

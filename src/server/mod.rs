@@ -60,6 +60,8 @@ pub struct AppState {
     pub allowed_hosts: guard::AllowedHosts,
     /// Open streaming sessions, for `GET /v1/sessions` and watchers.
     pub live: Arc<crate::session::live::LiveSessions>,
+    /// Open and lagging streaming sessions: new ones are refused while over capacity.
+    pub capacity: Arc<crate::session::overload::Capacity>,
     /// Turns true at shutdown; open sessions close with 1001.
     pub shutdown: tokio::sync::watch::Sender<bool>,
 }
@@ -164,6 +166,7 @@ impl Server {
                 auth,
                 allowed_hosts,
                 live: Arc::default(),
+                capacity: Arc::default(),
                 shutdown,
             }),
             listener,

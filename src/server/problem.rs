@@ -50,6 +50,7 @@ pub enum Kind {
     Forbidden,
     WebsocketRequired,
     TooManySessions,
+    Overloaded,
     NoRoute,
     MethodNotAllowed,
     ModelNotReady,
@@ -61,7 +62,7 @@ pub enum Kind {
 }
 
 impl Kind {
-    pub const ALL: [Kind; 21] = [
+    pub const ALL: [Kind; 22] = [
         Kind::Validation,
         Kind::MalformedJson,
         Kind::MalformedCsv,
@@ -75,6 +76,7 @@ impl Kind {
         Kind::Forbidden,
         Kind::WebsocketRequired,
         Kind::TooManySessions,
+        Kind::Overloaded,
         Kind::NoRoute,
         Kind::MethodNotAllowed,
         Kind::ModelNotReady,
@@ -100,6 +102,7 @@ impl Kind {
             Kind::Forbidden => "forbidden",
             Kind::WebsocketRequired => "websocket-required",
             Kind::TooManySessions => "too-many-sessions",
+            Kind::Overloaded => "overloaded",
             Kind::NoRoute => "no-route",
             Kind::MethodNotAllowed => "method-not-allowed",
             Kind::ModelNotReady => "model-not-ready",

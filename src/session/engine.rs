@@ -10,6 +10,10 @@
 //! transport's bounded write buffer and one rollout. A send that waits longer than the idle
 //! timeout ends the session: a client that reads nothing cannot hold its slot forever (no
 //! close frame can reach it, so the connection is just dropped).
+//!
+//! Overload is visible ([`super::overload`]): every `probabilities` reply carries its
+//! receive-to-send time, and a session whose replies fall behind its samples is warned
+//! (`lagging`) and then closed with 1013 rather than served later and later.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -21,9 +25,10 @@ use tokio::task::JoinHandle;
 use tokio::time::{Instant, timeout_at};
 
 use super::live::{Kept, LiveSession};
+use super::overload::{Capacity, LagClock, LagPolicy, Seat, Verdict};
 use super::protocol::{
-    Ack, ClientMessage, ErrorFrame, FrameError, Hello, MAX_BATCH, MAX_MESSAGE_BYTES, Probabilities,
-    close, parse,
+    Ack, ClientMessage, ErrorFrame, FrameError, Hello, Lagging, MAX_BATCH, MAX_MESSAGE_BYTES,
+    Probabilities, close, parse,
 };
 use super::{PredictionDoc, Session};
 use crate::classify::{DecisionParams, EventKind};
@@ -67,6 +72,10 @@ pub struct SessionOptions {
     /// The session's entry in the open-session list, whose watchers get a copy of every
     /// frame ([`super::live`]); `None` for unlisted sessions.
     pub live: Option<Arc<LiveSession>>,
+    /// How late replies may be; `None`: no bound.
+    pub lag: Option<LagPolicy>,
+    /// The server's open and lagging sessions; `None` for sessions not counted.
+    pub capacity: Option<Arc<Capacity>>,
 }
 
 struct Loop<'a, O> {
@@ -83,6 +92,10 @@ struct Loop<'a, O> {
     last_rollout: Option<usize>,
     /// Start of the current one-second rate window and the samples and messages in it.
     window: (Instant, u64),
+    /// How late the replies to the current message are.
+    clock: LagClock,
+    /// This session in the server's [`Capacity`].
+    seat: Option<Seat>,
 }
 
 /// `{"type": "sample", "step", "t", "position", "orientation"}`: an accepted sample, for
@@ -223,6 +236,28 @@ where
         {
             live.publish(&text);
         }
+        let now = Instant::now();
+        let verdict = match &self.options.lag {
+            Some(policy) => {
+                let lag = self.clock.lag(now);
+                let verdict = self.clock.judge(policy, lag, now);
+                if let Some(seat) = &mut self.seat {
+                    seat.set_lagging(self.clock.lagging());
+                }
+                if verdict == Verdict::Close {
+                    let reason = format!(
+                        "replies {} ms behind the samples (bound {} ms)",
+                        lag.as_millis(),
+                        policy.max.as_millis()
+                    );
+                    tracing::warn!(model = %self.options.model_id, "session closed: {reason}");
+                    self.close(close::OVERLOADED, &reason).await;
+                    return Err(Closed);
+                }
+                (verdict == Verdict::Warn).then_some((lag, *policy))
+            }
+            None => None,
+        };
         let text = {
             let (probabilities, active) = self.session.probabilities();
             serde_json::to_string(&Probabilities {
@@ -231,10 +266,22 @@ where
                 labels: &self.labels,
                 probabilities,
                 active,
+                server_us: self.clock.server_time(now).as_micros() as u64,
             })
         };
         let text = self.encoded(text).await?;
         self.send_text(text).await?;
+        if let Some((lag, policy)) = verdict {
+            self.send(&Lagging {
+                kind: "lagging",
+                step,
+                lag_ms: lag.as_secs_f64() * 1e3,
+                max_lag_ms: policy.max.as_secs_f64() * 1e3,
+                close_lag_ms: policy.close_at().as_secs_f64() * 1e3,
+                grace_s: policy.grace.as_secs_f64(),
+            })
+            .await?;
+        }
         let events: Vec<_> = self.session.events().collect();
         for event in &events {
             let text = self.encoded(serde_json::to_string(event)).await?;
@@ -303,8 +350,18 @@ where
         Ok(())
     }
 
-    async fn message(&mut self, text: &str) -> Result<(), Closed> {
+    /// Handles one text frame, received at `received`; `waited`: whether the loop found no
+    /// frame waiting since the previous one (it keeps up with the client).
+    async fn message(&mut self, text: &str, received: Instant, waited: bool) -> Result<(), Closed> {
         let parsed = parse(text);
+        let newest = match &parsed {
+            Ok(ClientMessage::Sample(s)) => Some(s.t),
+            Ok(ClientMessage::Batch(samples)) => samples.last().map(|s| s.t),
+            _ => None,
+        };
+        if let Some(t) = newest {
+            self.clock.received(received, t, waited);
+        }
         let cost = match &parsed {
             Ok(ClientMessage::Batch(samples)) => samples.len().max(1) as u64,
             _ => 1,
@@ -320,6 +377,7 @@ where
             }
             Ok(ClientMessage::Reset) => {
                 self.session.reset();
+                self.clock.reset();
                 if let Some(live) = &self.options.live {
                     live.new_trajectory();
                 }
@@ -403,6 +461,8 @@ pub async fn run<I, O>(
         generation: 0,
         last_rollout: None,
         window: (Instant::now(), 0),
+        clock: LagClock::default(),
+        seat: options.capacity.as_ref().map(Capacity::seat),
     };
     let hello = Hello {
         kind: "session",
@@ -415,11 +475,14 @@ pub async fn run<I, O>(
         idle_timeout_s: options.idle_timeout.as_secs_f64(),
         max_messages_per_s: options.max_messages_per_s,
         prediction_refresh_steps: options.refresh_steps,
+        max_reply_lag_ms: options.lag.map_or(0.0, |l| l.max.as_secs_f64() * 1e3),
     };
     if lp.send(&hello).await.is_err() {
         return;
     }
     let mut deadline = Instant::now() + options.idle_timeout;
+    // Whether the transport had no frame ready at some point since the last one was taken.
+    let mut waited = true;
     loop {
         let pending = async {
             match lp.pending.as_mut() {
@@ -446,7 +509,11 @@ pub async fn run<I, O>(
                 }
                 lp.maybe_predict();
             }
-            frame = timeout_at(deadline, incoming.next()) => {
+            frame = timeout_at(deadline, std::future::poll_fn(|cx| {
+                let next = incoming.poll_next_unpin(cx);
+                waited |= next.is_pending();
+                next
+            })) => {
                 let frame = match frame {
                     Err(_) => {
                         let reason = format!("no message for {} s", options.idle_timeout.as_secs_f64());
@@ -456,10 +523,12 @@ pub async fn run<I, O>(
                     Ok(None | Some(Inbound::Close)) => break,
                     Ok(Some(frame)) => frame,
                 };
-                deadline = Instant::now() + options.idle_timeout;
+                let received = Instant::now();
+                deadline = received + options.idle_timeout;
+                let fresh = std::mem::replace(&mut waited, false);
                 match frame {
                     Inbound::Text(text) => {
-                        if lp.message(&text).await.is_err() {
+                        if lp.message(&text, received, fresh).await.is_err() {
                             break;
                         }
                     }
@@ -523,6 +592,8 @@ mod tests {
             max_messages_per_s: 0,
             rollouts: Arc::new(tokio::sync::Semaphore::new(1)),
             live: None,
+            lag: None,
+            capacity: None,
         }
     }
 
@@ -721,6 +792,187 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    /// Runs a session whose transport takes `per_frame` to send each frame, over `frames`
+    /// that arrive `apart` from each other (at once when zero); what it sent.
+    async fn paced_session(
+        model: Arc<ReadyModel>,
+        options: SessionOptions,
+        frames: Vec<Inbound>,
+        apart: Duration,
+        per_frame: Duration,
+    ) -> Vec<Outbound> {
+        let sent = Arc::new(Mutex::new(Vec::new()));
+        let sink = futures_util::sink::unfold(sent.clone(), move |sent, o: Outbound| async move {
+            tokio::time::sleep(per_frame).await;
+            sent.lock().expect("lock").push(o);
+            Ok::<_, Infallible>(sent)
+        });
+        let incoming = stream::iter(frames).then(move |f| async move {
+            if !apart.is_zero() {
+                tokio::time::sleep(apart).await;
+            }
+            f
+        });
+        let (_tx, rx) = watch::channel(false);
+        let samples_total = AtomicU64::new(0);
+        run(
+            Box::pin(incoming),
+            Box::pin(sink),
+            model,
+            options,
+            &samples_total,
+            rx,
+        )
+        .await;
+        let guard = sent.lock().expect("lock");
+        guard.clone()
+    }
+
+    fn lag_options(model: &ReadyModel, capacity: &Arc<Capacity>) -> SessionOptions {
+        SessionOptions {
+            lag: LagPolicy::new(Duration::from_millis(50)),
+            capacity: Some(capacity.clone()),
+            // Nothing decided: one frame per sample.
+            params: DecisionParams {
+                warmup: 1_000_000,
+                ..model.model.options.decision
+            },
+            ..options(model)
+        }
+    }
+
+    /// Samples of 1/240 s whose replies take 10 ms each to send: the queue grows by 5.8 ms a
+    /// sample, so the session is warned once past 50 ms and closed with 1013 past 100 ms.
+    #[tokio::test(start_paused = true)]
+    async fn replies_that_fall_behind_are_warned_about_then_closed_with_1013() {
+        let (model, samples) = model();
+        let frames: Vec<Inbound> = samples
+            .iter()
+            .enumerate()
+            .map(|(k, s)| {
+                let s = SampleDoc {
+                    t: k as f64 / 240.0,
+                    ..s.clone()
+                };
+                Inbound::Text(serde_json::to_string(&s).expect("encode"))
+            })
+            .collect();
+        assert!(frames.len() > 40, "{} samples", frames.len());
+        let capacity = Arc::new(Capacity::default());
+        let options = lag_options(&model, &capacity);
+        let out = paced_session(
+            model.clone(),
+            options.clone(),
+            frames.clone(),
+            Duration::ZERO,
+            Duration::from_millis(10),
+        )
+        .await;
+        let messages = texts(&out);
+        let replies: Vec<&serde_json::Value> = messages
+            .iter()
+            .filter(|m| m["type"] == "probabilities")
+            .collect();
+        assert!(replies.iter().all(|m| m["server_us"].is_u64()));
+        let lagging: Vec<_> = messages.iter().filter(|m| m["type"] == "lagging").collect();
+        assert_eq!(lagging.len(), 1, "{messages:?}");
+        let lag_ms = lagging[0]["lag_ms"].as_f64().expect("lag_ms");
+        assert!(lag_ms > 50.0 && lag_ms <= 56.0, "{lag_ms}");
+        assert_eq!(lagging[0]["max_lag_ms"], 50.0);
+        assert_eq!(lagging[0]["close_lag_ms"], 100.0);
+        // The k-th sample (from 0) is 5.83 k ms late, plus the 10 ms of the warning from the
+        // 11th on: warned at step 10 (52.5 ms), closed instead of answering step 17 (103 ms).
+        assert!(matches!(
+            out.last(),
+            Some(Outbound::Close {
+                code: close::OVERLOADED,
+                ..
+            })
+        ));
+        assert_eq!(replies.len(), 16, "{messages:?}");
+        assert_eq!(lagging[0]["step"], 10);
+        assert_eq!((capacity.open(), capacity.lagging()), (0, 0));
+
+        // The same samples from a client that sends one every 20 ms (slower than their clock)
+        // are always waited for: never late.
+        let out = paced_session(
+            model.clone(),
+            options.clone(),
+            frames[..40].to_vec(),
+            Duration::from_millis(20),
+            Duration::from_millis(10),
+        )
+        .await;
+        let messages = texts(&out);
+        assert_eq!(
+            messages
+                .iter()
+                .filter(|m| m["type"] == "probabilities")
+                .count(),
+            40
+        );
+        assert!(messages.iter().all(|m| m["type"] != "lagging"));
+        assert!(!out.iter().any(|o| matches!(o, Outbound::Close { .. })));
+
+        // Sent at once, answered faster than their clock (1 ms a reply): never late either.
+        let out = paced_session(
+            model.clone(),
+            options,
+            frames[..40].to_vec(),
+            Duration::ZERO,
+            Duration::from_millis(1),
+        )
+        .await;
+        let messages = texts(&out);
+        assert!(messages.iter().all(|m| m["type"] != "lagging"));
+        assert_eq!(
+            messages
+                .iter()
+                .filter(|m| m["type"] == "probabilities")
+                .count(),
+            40
+        );
+    }
+
+    /// The receive-to-send time of a batch's replies grows along the batch; only its newest
+    /// sample's time counts for the lag, so a batch of old samples is not late.
+    #[tokio::test(start_paused = true)]
+    async fn a_batch_reports_its_server_time_and_is_not_late_for_its_old_samples() {
+        let (model, samples) = model();
+        let batch: Vec<SampleDoc> = samples[..30]
+            .iter()
+            .enumerate()
+            .map(|(k, s)| SampleDoc {
+                t: k as f64 / 240.0,
+                ..s.clone()
+            })
+            .collect();
+        let capacity = Arc::new(Capacity::default());
+        let frames = vec![Inbound::Text(
+            serde_json::json!({ "samples": batch }).to_string(),
+        )];
+        let out = paced_session(
+            model.clone(),
+            lag_options(&model, &capacity),
+            frames,
+            Duration::ZERO,
+            Duration::from_millis(1),
+        )
+        .await;
+        let messages = texts(&out);
+        let server_us: Vec<u64> = messages
+            .iter()
+            .filter(|m| m["type"] == "probabilities")
+            .map(|m| m["server_us"].as_u64().expect("server_us"))
+            .collect();
+        assert_eq!(server_us.len(), 30);
+        // Each earlier reply took 1 ms to send (paused time: nothing else counts).
+        for (k, us) in server_us.iter().enumerate() {
+            assert_eq!(*us, 1000 * k as u64, "{server_us:?}");
+        }
+        assert!(messages.iter().all(|m| m["type"] != "lagging"));
     }
 
     #[tokio::test(start_paused = true)]

@@ -7,12 +7,14 @@
 //! - [`protocol`]: the JSON frames of a streaming session, both ways.
 //! - [`engine`]: the streaming session loop, generic over the transport.
 //! - [`live`]: the open sessions, and the watcher loop that copies one session's frames.
+//! - [`overload`]: how late a session's replies are, and when the server is over capacity.
 //!
 //! Nothing here knows HTTP: the server upgrades the connection and hands the loops a
 //! `Stream` and a `Sink` ([`crate::server::routes::stream`]).
 
 pub mod engine;
 pub mod live;
+pub mod overload;
 pub mod protocol;
 
 use std::collections::BTreeMap;

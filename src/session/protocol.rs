@@ -9,8 +9,10 @@
 //!   sample of a trajectory.
 //!
 //! Server to client, each with `"type"`: `session` (once, on open), `probabilities` (exactly
-//! one per accepted sample), `eliminated` / `nominated` events, `prediction` (after
-//! nomination and on refresh), `reset` and `settings` (acknowledgements), `error`.
+//! one per accepted sample, with the server's receive-to-send time `server_us`),
+//! `eliminated` / `nominated` events, `prediction` (after nomination and on refresh), `reset`
+//! and `settings` (acknowledgements), `error`, and `lagging` when the replies fall behind
+//! ([`super::overload`]).
 //! Watchers of a session ([`super::live`]) get the same frames plus `sample` and `closed`.
 //! A bad message gets an `error` frame and the session goes on; only protocol violations close
 //! it, with one of the close codes below.
@@ -41,6 +43,9 @@ pub mod close {
     pub const IDLE: u16 = 4408;
     /// The session's message rate limit was exceeded.
     pub const RATE_LIMITED: u16 = 4429;
+    /// "Try again later": the session's replies fell too far behind its samples
+    /// ([`crate::session::overload`]); a new session may be refused with 503 for a while.
+    pub const OVERLOADED: u16 = 1013;
 }
 
 /// One client frame, before it is told apart (every field optional, nothing unknown).
@@ -140,6 +145,8 @@ pub struct Probabilities<'a> {
     pub labels: &'a [String],
     pub probabilities: &'a [f64],
     pub active: &'a [bool],
+    /// Microseconds from receiving the sample's message to encoding this reply.
+    pub server_us: u64,
 }
 
 impl Serialize for Probabilities<'_> {
@@ -172,14 +179,29 @@ impl Serialize for Probabilities<'_> {
                 }
             }
         }
-        let mut st = s.serialize_struct("Probabilities", 5)?;
+        let mut st = s.serialize_struct("Probabilities", 6)?;
         st.serialize_field("type", "probabilities")?;
         st.serialize_field("step", &self.step)?;
         st.serialize_field("t", &self.t)?;
         st.serialize_field("probabilities", &Active(self, true))?;
         st.serialize_field("eliminated", &Active(self, false))?;
+        st.serialize_field("server_us", &self.server_us)?;
         st.end()
     }
+}
+
+/// `{"type": "lagging", ...}`: the replies are late; past `close_lag_ms`, or still late
+/// `grace_s` after this, the session is closed with [`close::OVERLOADED`].
+#[derive(Debug, Serialize)]
+pub struct Lagging {
+    #[serde(rename = "type")]
+    pub kind: &'static str,
+    /// The step of the reply that was late.
+    pub step: usize,
+    pub lag_ms: f64,
+    pub max_lag_ms: f64,
+    pub close_lag_ms: f64,
+    pub grace_s: f64,
 }
 
 /// `{"type": "error", ...}`.
@@ -215,6 +237,8 @@ pub struct Hello<'a> {
     /// no limit. A replaying client paces itself below it.
     pub max_messages_per_s: u32,
     pub prediction_refresh_steps: usize,
+    /// Reply lag past which the session is warned (`lagging`), milliseconds; 0: no bound.
+    pub max_reply_lag_ms: f64,
 }
 
 /// `{"type": "reset" | "settings", ...}` acknowledgements.
@@ -280,10 +304,11 @@ mod tests {
             labels: &labels,
             probabilities: &[0.25, 0.0, 0.75],
             active: &[true, false, true],
+            server_us: 17,
         };
         assert_eq!(
             serde_json::to_string(&p).expect("encode"),
-            r#"{"type":"probabilities","step":3,"t":0.25,"probabilities":{"a":0.25,"c":0.75},"eliminated":["b"]}"#
+            r#"{"type":"probabilities","step":3,"t":0.25,"probabilities":{"a":0.25,"c":0.75},"eliminated":["b"],"server_us":17}"#
         );
     }
 }

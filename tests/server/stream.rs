@@ -547,3 +547,111 @@ async fn a_revoked_nomination_is_sent_cleared_and_may_be_made_again() {
     assert!(again["step"].as_u64().unwrap() > revocation["step"].as_u64().unwrap());
     server.stop().await;
 }
+
+/// A deliberately overloaded session: batches of 1000 samples 1 us apart, sent as fast as the
+/// socket takes them, are a stream the server cannot serve in real time. Every reply carries
+/// its server time; past the bound (1 s here) the session is warned with `lagging`, new
+/// sessions meanwhile get 503 `overloaded` with `Retry-After`, and past twice the bound the
+/// session is closed with 1013 instead of being served later; then new sessions are let in.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_overloaded_session_is_warned_then_closed_with_1013_and_new_ones_wait() {
+    let dir = demo_dir();
+    let server = TestServer::start_with(Config {
+        models_dir: dir.path().to_path_buf(),
+        max_reply_lag: Duration::from_millis(1000),
+        max_messages_per_s: 0,
+        ..test_config()
+    })
+    .await;
+    // Nothing decided (no rollouts): only classification is measured.
+    let socket = connect(&server, "?warmup=1000000").await;
+    let (mut sink, mut stream) = socket.split();
+    let (_, samples) = trajectory(1);
+    let first = samples[0].clone();
+    let writer = tokio::spawn(async move {
+        let mut k = 0u64;
+        loop {
+            let batch: Vec<SampleDoc> = (0..1000)
+                .map(|_| {
+                    k += 1;
+                    SampleDoc {
+                        t: k as f64 * 1e-6,
+                        ..first.clone()
+                    }
+                })
+                .collect();
+            let text = json!({ "samples": batch }).to_string();
+            if sink.send(Message::Text(text.into())).await.is_err() {
+                return k;
+            }
+        }
+    });
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(120);
+    let (mut replies, mut server_us_seen, mut lagging, mut refused) = (0u64, 0u64, None, None);
+    let close = loop {
+        let message = tokio::time::timeout_at(deadline, stream.next())
+            .await
+            .expect("the session is closed within 120 s");
+        let text = match message {
+            Some(Ok(Message::Text(t))) => t,
+            Some(Ok(Message::Close(frame))) => break frame,
+            Some(Ok(_)) => continue,
+            other => panic!("the connection ended without a close frame: {other:?}"),
+        };
+        if text.as_str().starts_with(r#"{"type":"probabilities""#) {
+            replies += 1;
+            // Parse a few: they carry the server's receive-to-send time.
+            if replies % 997 == 1 {
+                let m: Value = serde_json::from_str(text.as_str()).expect("JSON");
+                assert!(m["server_us"].is_u64(), "{m}");
+                server_us_seen += 1;
+            }
+            continue;
+        }
+        let m: Value = serde_json::from_str(text.as_str()).expect("JSON");
+        match m["type"].as_str() {
+            Some("session") => {}
+            Some("lagging") if lagging.is_none() => {
+                // The session is over its bound until it is closed at twice it: meanwhile the
+                // server is over capacity.
+                let url = format!(
+                    "{}/v1/models/demo/stream",
+                    server.base.replace("http://", "ws://")
+                );
+                refused = Some(match tokio_tungstenite::connect_async(url).await {
+                    Err(tokio_tungstenite::tungstenite::Error::Http(r)) => {
+                        let retry = r.headers().get("retry-after").cloned();
+                        let body: Value =
+                            serde_json::from_slice(r.body().as_deref().unwrap_or_default())
+                                .expect("a problem document");
+                        (r.status().as_u16(), retry, body)
+                    }
+                    other => panic!("a new session during overload: {other:?}"),
+                });
+                lagging = Some(m);
+            }
+            _ => panic!("unexpected {m}"),
+        }
+    };
+    let lagging = lagging.expect("a lagging warning before the close");
+    assert!(
+        lagging["lag_ms"].as_f64().expect("lag_ms") > 1000.0,
+        "{lagging}"
+    );
+    assert_eq!(lagging["max_lag_ms"], 1000.0);
+    assert_eq!(lagging["close_lag_ms"], 2000.0);
+    let (status, retry, body) = refused.expect("a refused session");
+    assert_eq!(status, 503, "{body}");
+    assert_eq!(body["type"], "urn:handover:problem:overloaded", "{body}");
+    assert_eq!(retry.as_ref().and_then(|v| v.to_str().ok()), Some("1"));
+    let close = close.expect("a close frame");
+    assert_eq!(close.code, CloseCode::from(1013), "{}", close.reason);
+    assert!(replies > 1000 && server_us_seen > 0, "{replies} replies");
+    let sent = writer.await.expect("writer");
+    assert!(replies < sent, "closed before serving all {sent} samples");
+    // The overloaded session is gone: new sessions are let in again.
+    let mut socket = connect(&server, "").await;
+    assert_eq!(next_json(&mut socket).await["type"], "session");
+    socket.close(None).await.expect("close");
+    server.stop().await;
+}

@@ -5,6 +5,9 @@
 //!
 //! Every upgraded connection holds one of the `HANDOVER_MAX_SESSIONS` permits until its loop
 //! has sent its close frame, so that shutdown can wait for all of them ([`crate::server`]).
+//! A new session is also refused (503 `overloaded`) while the server is over capacity: while
+//! one in ten open sessions has replies later than `HANDOVER_MAX_REPLY_LAG_MS`
+//! ([`crate::session::overload`]).
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -26,11 +29,12 @@ use crate::server::problem::{Kind, Problem};
 use crate::server::registry::files::now;
 use crate::session::engine::{self, Inbound, Outbound, SessionOptions};
 use crate::session::live::{self, LiveSession};
+use crate::session::overload::{LagPolicy, OVER_CAPACITY_ONE_IN, OverCapacity};
 use crate::session::protocol;
 
 /// `GET /v1/models/{id}/stream`: 404 / 409 before the upgrade for an unknown or unready
-/// model, 503 when the server holds its limit of sessions; query parameters override the
-/// model's decision parameters.
+/// model, 503 when the server holds its limit of sessions or is over capacity; query
+/// parameters override the model's decision parameters.
 pub async fn handler(
     state: AppStateRef,
     Path(id): Path<String>,
@@ -46,6 +50,9 @@ pub async fn handler(
         .with(&overrides)
         .map_err(|e| Problem::invalid_param("?", e))?;
     let upgrade = require_upgrade(upgrade)?;
+    if let Some(refused) = over_capacity(&state) {
+        return Ok(refused);
+    }
     let permit = match session_permit(&state) {
         Ok(permit) => permit,
         Err(refused) => return Ok(refused),
@@ -61,6 +68,8 @@ pub async fn handler(
         refresh_steps: state.config.prediction_refresh_steps,
         max_messages_per_s: state.config.max_messages_per_s,
         rollouts: state.rollouts.clone(),
+        lag: LagPolicy::new(state.config.max_reply_lag),
+        capacity: Some(state.capacity.clone()),
     };
     let state: Arc<AppState> = state.0.clone();
     Ok(upgrade
@@ -107,6 +116,22 @@ pub(super) fn session_permit(state: &AppStateRef) -> Result<OwnedSemaphorePermit
             .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
         response
     })
+}
+
+/// The 503 to answer while the server is over capacity.
+fn over_capacity(state: &AppStateRef) -> Option<Response> {
+    let OverCapacity { open, lagging } = state.capacity.over()?;
+    let detail = format!(
+        "the server is over capacity: {lagging} of its {open} open sessions have replies more \
+         than {} ms late (HANDOVER_MAX_REPLY_LAG_MS; refused while one in {OVER_CAPACITY_ONE_IN} lags)",
+        state.config.max_reply_lag.as_millis()
+    );
+    let mut response =
+        Problem::new(StatusCode::SERVICE_UNAVAILABLE, Kind::Overloaded, detail).into_response();
+    response
+        .headers_mut()
+        .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
+    Some(response)
 }
 
 /// A socket as the loops take it: a stream of [`Inbound`] and a sink of [`Outbound`] frames.
