@@ -10,6 +10,7 @@ from handover_client import (
     Closed,
     Error,
     Lagged,
+    Lagging,
     Nominated,
     Probabilities,
     Revoked,
@@ -76,6 +77,12 @@ def test_unknown_and_misshapen_frames_are_kept_whole() -> None:
     )
     assert parse_message({"type": "closed", "code": 4408, "reason": "idle"}) == Closed(4408, "idle")
     assert parse_message({"type": "lagged", "skipped": 3}) == Lagged(3)
+    lagging = {"type": "lagging", "step": 9, "lag_ms": 104.5, "max_lag_ms": 100, "close_lag_ms": 200, "grace_s": 1}
+    assert parse_message(lagging) == Lagging(9, 104.5, 100, 200, 1)
+    reply = {"type": "probabilities", "step": 2, "t": 0.1, "probabilities": {"a": 1.0}, "eliminated": [], "server_us": 41}
+    assert parse_message(reply).server_us == 41
+    del reply["server_us"]
+    assert parse_message(reply).server_us is None
     assert isinstance(Protocol(False).incoming("not json"), Unknown)
 
 

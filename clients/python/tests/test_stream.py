@@ -25,6 +25,7 @@ from handover_client import (
     Probabilities,
     RateLimited,
     Reset,
+    ServerOverloaded,
     ServerShuttingDown,
     Session,
     SettingsApplied,
@@ -113,9 +114,11 @@ def test_batches_reset_settings_and_refused_messages(server, train_json) -> None
         assert isinstance(refused, Error)
         assert (refused.code, refused.step, refused.field) == ("invalid-sample", 51, "orientation")
         session.send_sample((samples[50]["t"], samples[50]["position"], samples[50]["orientation"]))
-        assert session.recv(timeout=5) == Probabilities(
+        answer = session.recv(timeout=5)
+        assert answer == Probabilities(
             51, samples[50]["t"], session.latest.probabilities, session.latest.eliminated
         )
+        assert isinstance(answer.server_us, int) and answer.server_us >= 0
 
         session.reset()
         reset = next(
@@ -217,6 +220,7 @@ def test_every_documented_close_code_has_its_exception() -> None:
         1006: ConnectionLost,
         1009: MessageTooBig,
         1011: InternalServerError,
+        1013: ServerOverloaded,
         4408: IdleTimeout,
         4429: RateLimited,
     }

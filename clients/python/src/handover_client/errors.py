@@ -120,6 +120,11 @@ class RateLimited(StreamClosed):
     session's `max_messages_per_s`."""
 
 
+class ServerOverloaded(StreamClosed):
+    """1013 (try again later): the session's replies fell too far behind its samples (see
+    `Lagging`); new sessions may be refused with 503 `overloaded` for a while."""
+
+
 class ConnectionLost(StreamClosed):
     """1006: the connection ended without a close frame (network failure, or a client that
     took no frame for the idle timeout)."""
@@ -131,6 +136,7 @@ CLOSE_CODES: dict[int, type[StreamClosed]] = {
     1006: ConnectionLost,
     1009: MessageTooBig,
     1011: InternalServerError,
+    1013: ServerOverloaded,
     4408: IdleTimeout,
     4429: RateLimited,
 }

@@ -29,6 +29,9 @@ class Session:
     max_messages_per_s: int
     prediction_refresh_steps: int
     raw: dict[str, Any] = field(repr=False, compare=False)
+    max_reply_lag_ms: float | None = None
+    """Reply lag past which the session gets `Lagging` (0: no bound); `None` from a server
+    that does not say."""
 
 
 @dataclass(frozen=True)
@@ -40,6 +43,9 @@ class Probabilities:
     t: float
     probabilities: dict[str, float]
     eliminated: list[str]
+    server_us: int | None = field(default=None, compare=False)
+    """The server's time from receiving the sample's message to encoding this reply,
+    microseconds (not compared: it differs between two answers to the same sample)."""
 
 
 @dataclass(frozen=True)
@@ -196,6 +202,19 @@ class Lagged:
 
 
 @dataclass(frozen=True)
+class Lagging:
+    """The session's replies are `lag_ms` behind its samples' clock, past `max_lag_ms`; past
+    `close_lag_ms`, or still past the bound `grace_s` after this, the session is closed with
+    1013 (`ServerOverloaded`)."""
+
+    step: int
+    lag_ms: float
+    max_lag_ms: float
+    close_lag_ms: float
+    grace_s: float
+
+
+@dataclass(frozen=True)
 class Unknown:
     """A frame of a `type` this client does not know; `raw` is all of it."""
 
@@ -217,6 +236,7 @@ Message = (
     | ObservedSample
     | Closed
     | Lagged
+    | Lagging
     | Unknown
 )
 
@@ -238,9 +258,12 @@ def parse_message(doc: dict[str, Any]) -> Message:
                 max_messages_per_s=doc["max_messages_per_s"],
                 prediction_refresh_steps=doc["prediction_refresh_steps"],
                 raw=doc,
+                max_reply_lag_ms=doc.get("max_reply_lag_ms"),
             )
         if kind == "probabilities":
-            return Probabilities(doc["step"], doc["t"], doc["probabilities"], doc["eliminated"])
+            return Probabilities(
+                doc["step"], doc["t"], doc["probabilities"], doc["eliminated"], doc.get("server_us")
+            )
         if kind == "eliminated":
             return Eliminated(doc["condition"], doc["rule"], doc["step"], doc["t"], doc.get("phase"))
         if kind == "nominated":
@@ -268,6 +291,10 @@ def parse_message(doc: dict[str, Any]) -> Message:
             return Closed(doc["code"], doc.get("reason", ""))
         if kind == "lagged":
             return Lagged(doc["skipped"])
+        if kind == "lagging":
+            return Lagging(
+                doc["step"], doc["lag_ms"], doc["max_lag_ms"], doc["close_lag_ms"], doc["grace_s"]
+            )
     except (KeyError, TypeError, ValueError):
         pass
     return Unknown(str(kind), doc)
