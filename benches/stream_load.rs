@@ -4,7 +4,13 @@
 //! ```text
 //! cargo bench --bench stream_load -- [--sessions 10,20,50,100,200,500] [--seconds 10]
 //!     [--warmup 2] [--model paper|demo|FILE.model.json] [--query warmup=1000000] [--watchers 0]
+//!     [--max-reply-lag-ms 100] [--json]
 //! ```
+//!
+//! `--json` prints one JSON object per session count on stdout (the table and notes go to
+//! stderr): `sessions`, `offered_per_s`, `replies_per_s`, `p50_ms`, `p99_ms`, `max_ms`,
+//! `missing`, `server_cpu_us_per_reply`, `server_us_p50`, `server_us_p99`, `lagging`,
+//! `closed_overloaded` and the other columns of the table.
 //!
 //! The real server runs as a child process (`handover serve`, the binary Cargo built for this
 //! package) on a free loopback port with a temporary models directory holding one model:
@@ -32,12 +38,19 @@
 //!   the window without a reply 2 s after the window closed (or when the session ended);
 //! - server and load-generator CPU from `/proc/PID/stat` (utime + stime), in % of one core
 //!   (the machine has 2: 200 % is everything), and the server's thread count at the end;
+//! - server CPU per reply: the server's CPU time over the window divided by the replies
+//!   received in it (everything the server did: parse, classify, encode, framing, rollouts);
+//! - the server's own receive-to-send time, `server_us` of the replies in the window (p50,
+//!   p99), `lagging` warnings and sessions closed with 1013 (overloaded);
 //! - errors (`error` frames), close frames from the server and failed connects.
 //!
 //! `--watchers W` opens W watchers (`GET /v1/sessions/{id}/watch`) on every session as soon as
 //! its `session` message names it; each reads everything it is sent. The sessions' latency is
 //! measured as without them; the watchers' received frames and skipped (`lagged`) frames are
 //! reported under the row.
+//!
+//! `--max-reply-lag-ms` is passed to the server (its default 100 ms; 0 turns the bound off,
+//! and with it the warnings, the 1013 closes and the 503 refusals).
 //!
 //! `--query` is appended to the stream URL: `--query warmup=1000000` holds the decision rules
 //! off, so nothing is eliminated or nominated and no rollout runs: every sample searches all
@@ -67,6 +80,19 @@ use tokio_tungstenite::tungstenite::{Message, Utf8Bytes};
 use handover::dataset::synth::{SynthOptions, generate};
 
 const BIN: &str = env!("CARGO_BIN_EXE_handover");
+
+/// With `--json`, stdout carries only the JSON rows: the human-readable output goes to stderr.
+static JSON: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+macro_rules! say {
+    ($($arg:tt)*) => {
+        if JSON.load(Ordering::Relaxed) {
+            eprintln!($($arg)*)
+        } else {
+            println!($($arg)*)
+        }
+    };
+}
 const RATE_HZ: f64 = 240.0;
 /// The product goal: p99 sample-to-reply latency, microseconds.
 const GOAL_P99_US: u64 = 5_000;
@@ -86,13 +112,17 @@ struct Options {
     query: Option<String>,
     /// Watchers per session.
     watchers: usize,
+    /// `--max-reply-lag-ms` of the server (its default when `None`).
+    max_reply_lag_ms: Option<u64>,
+    json: bool,
     quick: bool,
 }
 
 fn usage() -> ! {
     eprintln!(
         "usage: cargo bench --bench stream_load -- [--sessions 10,20,50,100,200,500] [--seconds 10] \
-         [--warmup 2] [--model paper|demo|FILE.model.json] [--query warmup=1000000] [--watchers 0]"
+         [--warmup 2] [--model paper|demo|FILE.model.json] [--query warmup=1000000] [--watchers 0] \
+         [--max-reply-lag-ms 100] [--json]"
     );
     std::process::exit(2)
 }
@@ -107,6 +137,8 @@ fn options() -> Options {
         model: "paper".into(),
         query: None,
         watchers: 0,
+        max_reply_lag_ms: None,
+        json: false,
         quick,
     };
     if quick {
@@ -145,6 +177,10 @@ fn options() -> Options {
             "--model" => o.model = value(),
             "--query" => o.query = Some(value()),
             "--watchers" => o.watchers = value().parse().unwrap_or_else(|_| usage()),
+            "--max-reply-lag-ms" => {
+                o.max_reply_lag_ms = Some(value().parse().unwrap_or_else(|_| usage()))
+            }
+            "--json" => o.json = true,
             _ => usage(),
         }
     }
@@ -179,7 +215,12 @@ impl Server {
 
     /// Starts the server on a free port with a models directory holding `model` as
     /// `{id}.model.json`, and waits for `/healthz`.
-    fn start(model: &Path, id: &str, rt: &tokio::runtime::Runtime) -> Self {
+    fn start(
+        model: &Path,
+        id: &str,
+        max_reply_lag_ms: Option<u64>,
+        rt: &tokio::runtime::Runtime,
+    ) -> Self {
         let dir = tempfile::tempdir().expect("temporary directory");
         let models = dir.path().join("models");
         std::fs::create_dir_all(&models).expect("create the models directory");
@@ -201,6 +242,11 @@ impl Server {
             ])
             .arg(&models)
             .args(["--log", "info"])
+            .args(
+                max_reply_lag_ms
+                    .map(|ms| vec!["--max-reply-lag-ms".to_string(), ms.to_string()])
+                    .unwrap_or_default(),
+            )
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(log_file)
@@ -332,7 +378,7 @@ fn model_file(spec: &str, scratch: &Path) -> (PathBuf, String) {
                 "--rate",
                 "240",
             ]);
-            println!("fitting the paper-scale model (10 conditions x 15 trajectories)...");
+            say!("fitting the paper-scale model (10 conditions x 15 trajectories)...");
             let took = run(&[
                 "fit",
                 "--train",
@@ -342,7 +388,7 @@ fn model_file(spec: &str, scratch: &Path) -> (PathBuf, String) {
                 "--max-points",
                 "800",
             ]);
-            println!("fitted in {:.1} s", took.as_secs_f64());
+            say!("fitted in {:.1} s", took.as_secs_f64());
             (out, "paper".into())
         }
         path => {
@@ -392,6 +438,10 @@ struct SessionStats {
     send_lag_us: Vec<u64>,
     sent_in_window: usize,
     replies_in_window: usize,
+    /// `server_us` of the window's replies.
+    server_us: Vec<u64>,
+    /// `lagging` warnings received.
+    lagging: usize,
     missing: usize,
     mismatched: usize,
     errors: usize,
@@ -409,6 +459,7 @@ struct Reply<'a> {
     step: Option<usize>,
     #[serde(borrow)]
     session_id: Option<&'a str>,
+    server_us: Option<u64>,
 }
 
 /// What the watchers of one load level saw, over all sessions.
@@ -571,6 +622,7 @@ async fn session(plan: Arc<Plan>, index: usize, n: usize) -> SessionStats {
                         }
                         if measured {
                             stats.latency_us.push(now.duration_since(sent).as_micros() as u64);
+                            stats.server_us.extend(reply.server_us);
                         }
                         if now >= window_start && now < window_end {
                             stats.replies_in_window += 1;
@@ -594,6 +646,7 @@ async fn session(plan: Arc<Plan>, index: usize, n: usize) -> SessionStats {
                         }
                     }
                     "nominated" | "eliminated" => stats.events += 1,
+                    "lagging" => stats.lagging += 1,
                     _ => {}
                 }
                 if !sending && pending.is_empty() {
@@ -631,6 +684,12 @@ struct Level {
     closes: Vec<String>,
     connect_failures: Vec<String>,
     send_lag_p99_us: u64,
+    server_us_p50: u64,
+    server_us_p99: u64,
+    lagging: usize,
+    closed_overloaded: usize,
+    /// Server CPU time over the window per reply received in it, microseconds.
+    server_cpu_us_per_reply: Option<f64>,
     server_cpu: Option<f64>,
     client_cpu: Option<f64>,
     server_threads: Option<usize>,
@@ -712,6 +771,16 @@ fn run_level(
         .collect();
     lag.sort_unstable();
     let sum = |f: fn(&SessionStats) -> usize| stats.iter().map(f).sum::<usize>();
+    let mut server_us: Vec<u64> = stats
+        .iter()
+        .flat_map(|s| s.server_us.iter().copied())
+        .collect();
+    server_us.sort_unstable();
+    let replies = sum(|s| s.replies_in_window);
+    let server_cpu_us_per_reply = match (before.0, after.0) {
+        (Some(b), Some(a)) if replies > 0 => Some((a - b) * 1e6 / replies as f64),
+        _ => None,
+    };
     Level {
         sessions: n,
         connected: stats.iter().filter(|s| s.connect_failed.is_none()).count(),
@@ -732,6 +801,14 @@ fn run_level(
             .filter_map(|s| s.connect_failed.clone())
             .collect(),
         send_lag_p99_us: quantile(&lag, 0.99),
+        server_us_p50: quantile(&server_us, 0.5),
+        server_us_p99: quantile(&server_us, 0.99),
+        lagging: sum(|s| s.lagging),
+        closed_overloaded: stats
+            .iter()
+            .filter(|s| s.closed.as_deref().is_some_and(|c| c.starts_with("close 1013")))
+            .count(),
+        server_cpu_us_per_reply,
         server_cpu: pct(before.0, after.0),
         client_cpu: pct(before.1, after.1),
         server_threads,
@@ -749,10 +826,41 @@ fn ms(us: u64) -> f64 {
     us as f64 / 1000.0
 }
 
+/// One `--json` row.
+fn json_row(l: &Level, o: &Options) -> serde_json::Value {
+    serde_json::json!({
+        "sessions": l.sessions,
+        "connected": l.connected,
+        "offered_per_s": l.offered_per_s,
+        "replies_per_s": l.replies_per_s,
+        "p50_ms": ms(l.p50_us),
+        "p99_ms": ms(l.p99_us),
+        "max_ms": ms(l.max_us),
+        "over_5ms": l.over_goal,
+        "measured": l.measured,
+        "missing": l.missing,
+        "errors": l.errors + l.mismatched,
+        "server_cpu_us_per_reply": l.server_cpu_us_per_reply,
+        "server_us_p50": l.server_us_p50,
+        "server_us_p99": l.server_us_p99,
+        "lagging": l.lagging,
+        "closed_overloaded": l.closed_overloaded,
+        "closed": l.closes.len(),
+        "send_lag_p99_ms": ms(l.send_lag_p99_us),
+        "predictions_per_s": l.predictions_per_s,
+        "server_cpu_pct": l.server_cpu,
+        "generator_cpu_pct": l.client_cpu,
+        "server_threads": l.server_threads,
+        "watchers": l.watchers,
+        "model": o.model,
+        "query": o.query,
+    })
+}
+
 fn print_level(l: &Level) {
     let cpu = |c: Option<f64>| c.map_or("-".to_string(), |c| format!("{c:.0}%"));
-    println!(
-        "| {:>5} | {:>8.0} | {:>8.0} | {:>6.2} | {:>6.2} | {:>7.1} | {:>7} ({:.2}%) | {:>7} | {:>6} | {:>6.2} | {:>6.0} | {:>5} | {:>5} | {:>4} |",
+    say!(
+        "| {:>5} | {:>8.0} | {:>8.0} | {:>6.2} | {:>6.2} | {:>7.1} | {:>7} ({:.2}%) | {:>7} | {:>6} | {:>6.2} | {:>6.0} | {:>5} | {:>5} | {:>4} | {:>6} | {:>6} | {} / {} |",
         l.sessions,
         l.offered_per_s,
         l.replies_per_s,
@@ -768,9 +876,14 @@ fn print_level(l: &Level) {
         cpu(l.server_cpu),
         cpu(l.client_cpu),
         l.server_threads.map_or("-".into(), |t| t.to_string()),
+        l.server_cpu_us_per_reply
+            .map_or("-".into(), |c| format!("{c:.1}")),
+        l.server_us_p99,
+        l.lagging,
+        l.closed_overloaded,
     );
     if l.watchers > 0 {
-        println!(
+        say!(
             "  watchers: {} per session, {} connected, {} failed; {:.0} frames/s received, {} skipped (lagged); {} closed with 1000 when their session ended",
             l.watchers,
             l.watchers_connected,
@@ -782,7 +895,7 @@ fn print_level(l: &Level) {
     }
     if l.connected < l.sessions {
         let first = l.connect_failures.first().cloned().unwrap_or_default();
-        println!(
+        say!(
             "  {} of {} sessions failed to connect (first: {first})",
             l.sessions - l.connected,
             l.sessions
@@ -796,7 +909,7 @@ fn print_level(l: &Level) {
                 None => kinds.push((c.clone(), 1)),
             }
         }
-        println!("  sessions ended by the server or the transport: {kinds:?}");
+        say!("  sessions ended by the server or the transport: {kinds:?}");
     }
     let _ = std::io::stdout().flush();
 }
@@ -813,13 +926,14 @@ fn log_problems(server: &Server) -> Vec<String> {
 
 fn main() {
     let o = options();
+    JSON.store(o.json, Ordering::Relaxed);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .expect("tokio runtime");
     let scratch = tempfile::tempdir().expect("temporary directory");
     let (model, id) = model_file(&o.model, scratch.path());
-    let server = Server::start(&model, &id, &rt);
+    let server = Server::start(&model, &id, o.max_reply_lag_ms, &rt);
     let trajectories = Arc::new(trajectories());
 
     if o.quick {
@@ -845,7 +959,7 @@ fn main() {
             l.watchers_closed_normally, 2,
             "watchers are closed with 1000: {l:?}"
         );
-        println!(
+        say!(
             "stream_load quick check: {} sessions, {} replies, p99 {:.2} ms (run with --bench to measure)",
             l.sessions,
             l.measured,
@@ -855,7 +969,7 @@ fn main() {
     }
 
     let samples: usize = trajectories.iter().map(Vec::len).sum();
-    println!(
+    say!(
         "model {id} ({}); {} held-out trajectories ({samples} samples) looped at {RATE_HZ} Hz per session; \
          warm-up {} s, window {} s; server pid {}",
         model.display(),
@@ -864,24 +978,28 @@ fn main() {
         o.seconds,
         server.pid()
     );
-    println!(
-        "| sessions | offered/s | replies/s | p50 ms | p99 ms | max ms | >5ms | missing | errors | send lag p99 ms | predictions/s | server CPU | generator CPU | server threads |"
+    say!(
+        "| sessions | offered/s | replies/s | p50 ms | p99 ms | max ms | >5ms | missing | errors | send lag p99 ms | predictions/s | server CPU | generator CPU | server threads | server CPU us/reply | server_us p99 | lagging / 1013 |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    say!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut levels = Vec::new();
     for &n in &o.sessions {
         let l = run_level(&rt, &server, &id, &trajectories, n, &o);
         print_level(&l);
+        if o.json {
+            println!("{}", json_row(&l, &o));
+            let _ = std::io::stdout().flush();
+        }
         levels.push(l);
         // The server works through what it had read before it sees a session close: wait for
         // every session of this level to end before the next one starts.
         match server.wait_idle(&rt, Duration::from_secs(120)) {
-            Some(t) if t > Duration::from_secs(2) => println!(
+            Some(t) if t > Duration::from_secs(2) => say!(
                 "  the server took {:.1} s after the window to end this level's sessions",
                 t.as_secs_f64()
             ),
             Some(_) => {}
-            None => println!("  sessions still open on the server 120 s after the window"),
+            None => say!("  sessions still open on the server 120 s after the window"),
         }
         std::thread::sleep(Duration::from_millis(500));
     }
@@ -896,18 +1014,18 @@ fn main() {
         .map(|l| l.sessions)
         .max();
     match best {
-        Some(n) => println!(
+        Some(n) => say!(
             "largest session count meeting p99 <= {} ms with every sample answered: {n}",
             ms(GOAL_P99_US)
         ),
-        None => println!(
+        None => say!(
             "no session count met p99 <= {} ms with every sample answered",
             ms(GOAL_P99_US)
         ),
     }
     let problems = log_problems(&server);
-    println!("server log: {} WARN/ERROR lines", problems.len());
+    say!("server log: {} WARN/ERROR lines", problems.len());
     for line in problems.iter().take(10) {
-        println!("  {line}");
+        say!("  {line}");
     }
 }

@@ -73,6 +73,7 @@ pub async fn handler(
     };
     let state: Arc<AppState> = state.0.clone();
     Ok(upgrade
+        .read_buffer_size(READ_BUFFER_BYTES)
         .max_message_size(protocol::MAX_MESSAGE_BYTES)
         .max_frame_size(protocol::MAX_MESSAGE_BYTES)
         .max_write_buffer_size(4 * protocol::MAX_MESSAGE_BYTES)
@@ -82,6 +83,11 @@ pub async fn handler(
             serve_socket(socket, ready, options, state).await;
         }))
 }
+
+/// Bytes read from the socket at a time. The WebSocket codec zero-fills this much before
+/// every read (tungstenite's default, 128 KiB, was half the server's per-sample instructions);
+/// a sample is ~130 bytes, and a larger message still arrives whole over several reads.
+const READ_BUFFER_BYTES: usize = 8 * 1024;
 
 pub(super) type UpgradeRequest =
     Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>;
@@ -244,6 +250,7 @@ pub async fn watch(
     };
     let state: Arc<AppState> = state.0.clone();
     Ok(upgrade
+        .read_buffer_size(READ_BUFFER_BYTES)
         .max_message_size(protocol::MAX_MESSAGE_BYTES)
         .on_upgrade(move |socket| async move {
             let _permit = permit;
