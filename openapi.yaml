@@ -688,17 +688,21 @@ paths:
           `t` must increase within a trajectory;
         - a batch: `{"samples": [sample, ...]}` (at most 1000);
         - `{"type": "reset"}`: start a new trajectory on the same model;
-        - `{"type": "settings", "decision": {"theta_nom": 0.8}}`: decision-rule overrides,
-          before the first sample of a trajectory (after opening or a reset).
+        - `{"type": "settings", "decision": {"theta_nom": 0.8}, "reply_every": 4}`: decision-rule
+          overrides and how often to answer, before the first sample of a trajectory (after
+          opening or a reset); both are optional. `reply_every` (1 to 1000, default 1, kept
+          across resets): `probabilities` only for every k-th accepted sample (`step` a multiple
+          of k) and for every sample that causes an event; a value out of range gets
+          `invalid-settings` with `field` `reply_every`.
 
         **Server to client**, each with a `type`:
         - `session`, once on open: `{"type": "session", "model": "demo", "session_id": "s1", "conditions": ["b-r", ...],
           "decision": {...}, "max_batch": 1000, "max_message_bytes": 1048576,
           "idle_timeout_s": 30, "max_messages_per_s": 1000, "prediction_refresh_steps": 24,
-          "max_reply_lag_ms": 100}`
+          "reply_every": 1, "max_reply_lag_ms": 100}`
           (`session_id` names the session in `GET /v1/sessions`; `max_messages_per_s` is the rate
           limit below, 0 for none; `max_reply_lag_ms` the lag bound of **Overload**, 0 for none);
-        - `probabilities`, exactly one per accepted sample:
+        - `probabilities`, one per accepted sample (with `reply_every` k: for every k-th and every one with an event):
           `{"type": "probabilities", "step": 12, "t": 0.05, "probabilities": {"b-r": 0.61, "t-r": 0.39}, "eliminated": ["b-u"], "server_us": 41}`
           (probabilities of the active conditions, eq. 12; `step` counts accepted samples from 1;
           `server_us`: microseconds from receiving the sample's message to encoding this reply);
@@ -712,7 +716,8 @@ paths:
         - `prediction`, at nomination and then every `prediction_refresh_steps` samples (computed
           off the session loop, so it may arrive a few samples later; its `from_step` says which
           sample it starts from): the `Prediction` schema plus `"type": "prediction"`;
-        - `reset` / `settings`: acknowledgements with the decision parameters in force;
+        - `reset` / `settings`: acknowledgements with the decision parameters and `reply_every`
+          in force: `{"type": "settings", "decision": {...}, "reply_every": 4}`;
         - `error`: `{"type": "error", "code": "invalid-sample", "message": "...", "step": 13, "field": "orientation"}`.
           Codes: `malformed-json`, `invalid-message`, `unknown-type`, `batch-too-large`,
           `invalid-sample` (with `step`, the step the sample would have had, and `field`),

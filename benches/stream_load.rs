@@ -4,8 +4,12 @@
 //! ```text
 //! cargo bench --bench stream_load -- [--sessions 10,20,50,100,200,500] [--seconds 10]
 //!     [--warmup 2] [--model paper|demo|FILE.model.json] [--query warmup=1000000] [--watchers 0]
-//!     [--max-reply-lag-ms 100] [--json]
+//!     [--max-reply-lag-ms 100] [--reply-every 1] [--json]
 //! ```
+//!
+//! `--reply-every k` asks each session (`settings`) for `probabilities` every k samples (and
+//! for samples with an event); latency is then measured on the answered samples, a sample
+//! answered by a later reply is not missing, and "replies/s" counts the replies sent.
 //!
 //! `--json` prints one JSON object per session count on stdout (the table and notes go to
 //! stderr): `sessions`, `offered_per_s`, `replies_per_s`, `p50_ms`, `p99_ms`, `max_ms`,
@@ -96,6 +100,8 @@ macro_rules! say {
 const RATE_HZ: f64 = 240.0;
 /// The product goal: p99 sample-to-reply latency, microseconds.
 const GOAL_P99_US: u64 = 5_000;
+/// Stands in `pending` for a reset sent (no sample has this step).
+const RESET_MARK: usize = usize::MAX;
 /// How long replies to the window's samples are waited for after it closes.
 const DRAIN: Duration = Duration::from_secs(2);
 
@@ -114,6 +120,8 @@ struct Options {
     watchers: usize,
     /// `--max-reply-lag-ms` of the server (its default when `None`).
     max_reply_lag_ms: Option<u64>,
+    /// `reply_every` of every session (1: the default, no settings message).
+    reply_every: usize,
     json: bool,
     quick: bool,
 }
@@ -122,7 +130,7 @@ fn usage() -> ! {
     eprintln!(
         "usage: cargo bench --bench stream_load -- [--sessions 10,20,50,100,200,500] [--seconds 10] \
          [--warmup 2] [--model paper|demo|FILE.model.json] [--query warmup=1000000] [--watchers 0] \
-         [--max-reply-lag-ms 100] [--json]"
+         [--max-reply-lag-ms 100] [--reply-every 1] [--json]"
     );
     std::process::exit(2)
 }
@@ -138,6 +146,7 @@ fn options() -> Options {
         query: None,
         watchers: 0,
         max_reply_lag_ms: None,
+        reply_every: 1,
         json: false,
         quick,
     };
@@ -181,6 +190,12 @@ fn options() -> Options {
                 o.max_reply_lag_ms = Some(value().parse().unwrap_or_else(|_| usage()))
             }
             "--json" => o.json = true,
+            "--reply-every" => {
+                o.reply_every = value().parse().unwrap_or_else(|_| usage());
+                if o.reply_every == 0 {
+                    usage()
+                }
+            }
             _ => usage(),
         }
     }
@@ -522,9 +537,21 @@ struct Plan {
     window: (Instant, Instant),
     /// `ws://host:port`, for the watch URLs.
     base: String,
+    reply_every: usize,
     watchers: usize,
     watch_stats: Arc<WatchStats>,
     watch_tasks: Mutex<Vec<tokio::task::JoinHandle<()>>>,
+}
+
+/// With `reply_every` k, the samples after the last multiple of k get no reply of their own
+/// (unless they cause an event): they are not waited for once sending stops.
+fn trim_unanswered(pending: &mut VecDeque<(usize, Instant, bool)>, reply_every: usize) {
+    while let Some(&(step, _, _)) = pending.back()
+        && step != RESET_MARK
+        && !step.is_multiple_of(reply_every)
+    {
+        pending.pop_back();
+    }
 }
 
 async fn session(plan: Arc<Plan>, index: usize, n: usize) -> SessionStats {
@@ -538,6 +565,16 @@ async fn session(plan: Arc<Plan>, index: usize, n: usize) -> SessionStats {
             return stats;
         }
     };
+    if plan.reply_every > 1 {
+        let settings = format!(
+            r#"{{"type":"settings","reply_every":{}}}"#,
+            plan.reply_every
+        );
+        if ws.send(Message::text(settings)).await.is_err() {
+            stats.closed = Some("send failed".into());
+            return stats;
+        }
+    }
     let period = Duration::from_secs_f64(1.0 / RATE_HZ);
     let phase = period.mul_f64(index as f64 / n as f64);
     let (window_start, window_end) = plan.window;
@@ -557,6 +594,7 @@ async fn session(plan: Arc<Plan>, index: usize, n: usize) -> SessionStats {
                 let scheduled: Instant = scheduled.into();
                 if scheduled >= window_end {
                     sending = false;
+                    trim_unanswered(&mut pending, plan.reply_every);
                     if pending.is_empty() {
                         break;
                     }
@@ -570,6 +608,9 @@ async fn session(plan: Arc<Plan>, index: usize, n: usize) -> SessionStats {
                         stats.closed.get_or_insert_with(|| "send failed".into());
                         break;
                     }
+                    // The reset's acknowledgement covers the old trajectory's unanswered
+                    // samples (with --reply-every).
+                    pending.push_back((RESET_MARK, Instant::now(), false));
                 }
                 let frame = trajectories[traj][next].clone();
                 next += 1;
@@ -613,6 +654,12 @@ async fn session(plan: Arc<Plan>, index: usize, n: usize) -> SessionStats {
                 };
                 match reply.kind {
                     "probabilities" => {
+                        // Samples before this step were answered by it (--reply-every).
+                        while let (Some(&(s, _, _)), Some(step)) = (pending.front(), reply.step)
+                            && s < step
+                        {
+                            pending.pop_front();
+                        }
                         let Some((expected, sent, measured)) = pending.pop_front() else {
                             stats.mismatched += 1;
                             continue;
@@ -636,6 +683,13 @@ async fn session(plan: Arc<Plan>, index: usize, n: usize) -> SessionStats {
                         }
                     }
                     "prediction" => stats.predictions += 1,
+                    "reset" => {
+                        while let Some((s, _, _)) = pending.pop_front() {
+                            if s == RESET_MARK {
+                                break;
+                            }
+                        }
+                    }
                     "session" => {
                         if let Some(id) = reply.session_id {
                             let url = format!("{}/v1/sessions/{id}/watch", plan.base);
@@ -731,6 +785,7 @@ fn run_level(
         start,
         window: (window_start, window_end),
         base: format!("ws://127.0.0.1:{}", server.port),
+        reply_every: o.reply_every,
         watchers: o.watchers,
         watch_stats: Arc::default(),
         watch_tasks: Mutex::default(),
@@ -806,7 +861,11 @@ fn run_level(
         lagging: sum(|s| s.lagging),
         closed_overloaded: stats
             .iter()
-            .filter(|s| s.closed.as_deref().is_some_and(|c| c.starts_with("close 1013")))
+            .filter(|s| {
+                s.closed
+                    .as_deref()
+                    .is_some_and(|c| c.starts_with("close 1013"))
+            })
             .count(),
         server_cpu_us_per_reply,
         server_cpu: pct(before.0, after.0),

@@ -28,7 +28,7 @@ use super::live::{Kept, LiveSession};
 use super::overload::{Capacity, LagClock, LagPolicy, Seat, Verdict};
 use super::protocol::{
     Ack, ClientMessage, ErrorFrame, FrameError, Hello, Lagging, MAX_BATCH, MAX_MESSAGE_BYTES,
-    Probabilities, close, parse,
+    MAX_REPLY_EVERY, Probabilities, close, parse,
 };
 use super::{PredictionDoc, Session};
 use crate::classify::{DecisionParams, EventKind};
@@ -96,6 +96,8 @@ struct Loop<'a, O> {
     clock: LagClock,
     /// This session in the server's [`Capacity`].
     seat: Option<Seat>,
+    /// `probabilities` for every this many samples, and for every sample with an event.
+    reply_every: usize,
 }
 
 /// `{"type": "sample", "step", "t", "position", "orientation"}`: an accepted sample, for
@@ -258,19 +260,23 @@ where
             }
             None => None,
         };
-        let text = {
-            let (probabilities, active) = self.session.probabilities();
-            serde_json::to_string(&Probabilities {
-                step,
-                t: sample.t,
-                labels: &self.labels,
-                probabilities,
-                active,
-                server_us: self.clock.server_time(now).as_micros() as u64,
-            })
-        };
-        let text = self.encoded(text).await?;
-        self.send_text(text).await?;
+        // Empty (no allocation) for almost every sample.
+        let events: Vec<_> = self.session.events().collect();
+        if step.is_multiple_of(self.reply_every) || !events.is_empty() {
+            let text = {
+                let (probabilities, active) = self.session.probabilities();
+                serde_json::to_string(&Probabilities {
+                    step,
+                    t: sample.t,
+                    labels: &self.labels,
+                    probabilities,
+                    active,
+                    server_us: self.clock.server_time(now).as_micros() as u64,
+                })
+            };
+            let text = self.encoded(text).await?;
+            self.send_text(text).await?;
+        }
         if let Some((lag, policy)) = verdict {
             self.send(&Lagging {
                 kind: "lagging",
@@ -282,7 +288,6 @@ where
             })
             .await?;
         }
-        let events: Vec<_> = self.session.events().collect();
         for event in &events {
             let text = self.encoded(serde_json::to_string(event)).await?;
             if event.kind == EventKind::Revoked {
@@ -390,10 +395,14 @@ where
                 self.send(&Ack {
                     kind: "reset",
                     decision: &params,
+                    reply_every: self.reply_every,
                 })
                 .await
             }
-            Ok(ClientMessage::Settings(overrides)) => {
+            Ok(ClientMessage::Settings {
+                decision: overrides,
+                reply_every,
+            }) => {
                 if self.session.step() > 0 {
                     return self
                         .error(
@@ -404,12 +413,22 @@ where
                         )
                         .await;
                 }
+                if let Some(k) = reply_every
+                    && !(1..=MAX_REPLY_EVERY).contains(&k)
+                {
+                    let message = format!("reply_every is 1 to {MAX_REPLY_EVERY}, not {k}");
+                    return self
+                        .error("invalid-settings", &message, None, Some("reply_every"))
+                        .await;
+                }
                 match self.session.params().with(&overrides) {
                     Ok(params) => {
                         self.session = Session::new(self.session.model().clone(), params);
+                        self.reply_every = reply_every.unwrap_or(self.reply_every);
                         self.send(&Ack {
                             kind: "settings",
                             decision: &params,
+                            reply_every: self.reply_every,
                         })
                         .await
                     }
@@ -463,6 +482,7 @@ pub async fn run<I, O>(
         window: (Instant::now(), 0),
         clock: LagClock::default(),
         seat: options.capacity.as_ref().map(Capacity::seat),
+        reply_every: 1,
     };
     let hello = Hello {
         kind: "session",
@@ -475,6 +495,7 @@ pub async fn run<I, O>(
         idle_timeout_s: options.idle_timeout.as_secs_f64(),
         max_messages_per_s: options.max_messages_per_s,
         prediction_refresh_steps: options.refresh_steps,
+        reply_every: 1,
         max_reply_lag_ms: options.lag.map_or(0.0, |l| l.max.as_secs_f64() * 1e3),
     };
     if lp.send(&hello).await.is_err() {
@@ -664,6 +685,44 @@ mod tests {
             !out.iter().any(|o| matches!(o, Outbound::Close { .. })),
             "hang-up: no close frame"
         );
+    }
+
+    /// `reply_every: 5`: `probabilities` for steps 5, 10, ... and for every sample with an
+    /// event; 0 is refused and changes nothing.
+    #[tokio::test]
+    async fn reply_every_answers_every_kth_sample_and_every_event() {
+        let (model, samples) = model();
+        let (_tx, rx) = watch::channel(false);
+        let mut frames = vec![
+            Inbound::Text(r#"{"type": "settings", "reply_every": 0}"#.into()),
+            Inbound::Text(r#"{"type": "settings", "reply_every": 5}"#.into()),
+        ];
+        frames.extend(
+            samples
+                .iter()
+                .map(|s| Inbound::Text(serde_json::to_string(s).expect("encode"))),
+        );
+        let out = session(model.clone(), options(&model), frames, false, rx).await;
+        let messages = texts(&out);
+        assert_eq!(messages[1]["type"], "error");
+        assert_eq!(messages[1]["field"], "reply_every");
+        assert_eq!(messages[2]["type"], "settings");
+        assert_eq!(messages[2]["reply_every"], 5);
+        let event_steps: Vec<u64> = messages
+            .iter()
+            .filter(|m| m["type"] == "eliminated" || m["type"] == "nominated")
+            .map(|m| m["step"].as_u64().expect("step"))
+            .collect();
+        assert!(!event_steps.is_empty(), "the trajectory causes events");
+        let steps: Vec<u64> = messages
+            .iter()
+            .filter(|m| m["type"] == "probabilities")
+            .map(|m| m["step"].as_u64().expect("step"))
+            .collect();
+        let expected: Vec<u64> = (1..=samples.len() as u64)
+            .filter(|s| s % 5 == 0 || event_steps.contains(s))
+            .collect();
+        assert_eq!(steps, expected);
     }
 
     #[tokio::test]

@@ -5,11 +5,13 @@
 //!   seconds, unit quaternion; `"type": "sample"` may be given),
 //! - a batch `{"samples": [sample, ...]}` (at most [`MAX_BATCH`]),
 //! - `{"type": "reset"}`: a new trajectory on the same model,
-//! - `{"type": "settings", "decision": {...}}`: decision-rule overrides, before the first
-//!   sample of a trajectory.
+//! - `{"type": "settings", "decision": {...}, "reply_every": k}`: decision-rule overrides
+//!   and how often to answer (`probabilities` for every k-th sample, and for every sample
+//!   that causes an event), before the first sample of a trajectory.
 //!
-//! Server to client, each with `"type"`: `session` (once, on open), `probabilities` (exactly
-//! one per accepted sample, with the server's receive-to-send time `server_us`),
+//! Server to client, each with `"type"`: `session` (once, on open), `probabilities` (one
+//! per accepted sample, or per `reply_every`-th and eventful one, with the server's
+//! receive-to-send time `server_us`),
 //! `eliminated` / `nominated` events, `prediction` (after nomination and on refresh), `reset`
 //! and `settings` (acknowledgements), `error`, and `lagging` when the replies fall behind
 //! ([`super::overload`]).
@@ -24,6 +26,8 @@ use crate::dataset::SampleDoc;
 
 /// Most samples in one batch message.
 pub const MAX_BATCH: usize = 1_000;
+/// Largest `reply_every`.
+pub const MAX_REPLY_EVERY: usize = 1_000;
 /// Largest message accepted, bytes (a full batch is about 120 kB).
 pub const MAX_MESSAGE_BYTES: usize = 1 << 20;
 
@@ -59,6 +63,7 @@ pub struct ClientFrame {
     pub orientation: Option<[f64; 4]>,
     pub samples: Option<Vec<SampleDoc>>,
     pub decision: Option<DecisionOverrides>,
+    pub reply_every: Option<usize>,
 }
 
 /// What a client frame asks for.
@@ -67,7 +72,10 @@ pub enum ClientMessage {
     Sample(SampleDoc),
     Batch(Vec<SampleDoc>),
     Reset,
-    Settings(DecisionOverrides),
+    Settings {
+        decision: DecisionOverrides,
+        reply_every: Option<usize>,
+    },
 }
 
 /// Why a client frame was refused (the session goes on).
@@ -90,6 +98,7 @@ pub fn parse(text: &str) -> Result<ClientMessage, FrameError> {
         .map_err(|e| frame_error("malformed-json", format!("not a protocol message: {e}")))?;
     let has_sample_fields =
         frame.t.is_some() || frame.position.is_some() || frame.orientation.is_some();
+    let has_settings_fields = frame.decision.is_some() || frame.reply_every.is_some();
     let sample = |frame: ClientFrame| match (frame.t, frame.position, frame.orientation) {
         (Some(t), Some(position), Some(orientation)) => Ok(ClientMessage::Sample(SampleDoc {
             t,
@@ -102,10 +111,10 @@ pub fn parse(text: &str) -> Result<ClientMessage, FrameError> {
         )),
     };
     match frame.kind.as_deref() {
-        None | Some("sample") if frame.samples.is_none() && frame.decision.is_none() => {
-            sample(frame)
-        }
-        None | Some("batch") if frame.samples.is_some() && !has_sample_fields => {
+        None | Some("sample") if frame.samples.is_none() && !has_settings_fields => sample(frame),
+        None | Some("batch")
+            if frame.samples.is_some() && !has_sample_fields && !has_settings_fields =>
+        {
             let samples = frame.samples.unwrap_or_default();
             if samples.len() > MAX_BATCH {
                 return Err(frame_error(
@@ -118,9 +127,14 @@ pub fn parse(text: &str) -> Result<ClientMessage, FrameError> {
             }
             Ok(ClientMessage::Batch(samples))
         }
-        Some("reset") if frame.samples.is_none() && !has_sample_fields => Ok(ClientMessage::Reset),
+        Some("reset") if frame.samples.is_none() && !has_sample_fields && !has_settings_fields => {
+            Ok(ClientMessage::Reset)
+        }
         Some("settings") if frame.samples.is_none() && !has_sample_fields => {
-            Ok(ClientMessage::Settings(frame.decision.unwrap_or_default()))
+            Ok(ClientMessage::Settings {
+                decision: frame.decision.unwrap_or_default(),
+                reply_every: frame.reply_every,
+            })
         }
         Some(kind @ ("sample" | "batch" | "reset" | "settings")) => Err(frame_error(
             "invalid-message",
@@ -237,6 +251,8 @@ pub struct Hello<'a> {
     /// no limit. A replaying client paces itself below it.
     pub max_messages_per_s: u32,
     pub prediction_refresh_steps: usize,
+    /// `probabilities` are sent for every this many samples (and every sample with an event).
+    pub reply_every: usize,
     /// Reply lag past which the session is warned (`lagging`), milliseconds; 0: no bound.
     pub max_reply_lag_ms: f64,
 }
@@ -247,6 +263,7 @@ pub struct Ack<'a> {
     #[serde(rename = "type")]
     pub kind: &'static str,
     pub decision: &'a DecisionParams,
+    pub reply_every: usize,
 }
 
 #[cfg(test)]
@@ -267,7 +284,17 @@ mod tests {
             Ok(ClientMessage::Reset)
         ));
         let set = r#"{"type": "settings", "decision": {"theta_nom": 0.8}}"#;
-        assert!(matches!(parse(set), Ok(ClientMessage::Settings(o)) if o.theta_nom == Some(0.8)));
+        assert!(
+            matches!(parse(set), Ok(ClientMessage::Settings { decision, reply_every: None }) if decision.theta_nom == Some(0.8))
+        );
+        let every = r#"{"type": "settings", "reply_every": 4}"#;
+        assert!(matches!(
+            parse(every),
+            Ok(ClientMessage::Settings {
+                reply_every: Some(4),
+                ..
+            })
+        ));
     }
 
     #[test]
@@ -285,6 +312,20 @@ mod tests {
         );
         assert_eq!(code(r#"{"type": "jump"}"#), "unknown-type");
         assert_eq!(code(r#"{"type": "reset", "t": 1}"#), "invalid-message");
+        assert_eq!(
+            code(r#"{"type": "reset", "reply_every": 2}"#),
+            "invalid-message"
+        );
+        assert_eq!(
+            code(
+                r#"{"t": 1, "position": [0, 0, 1], "orientation": [1, 0, 0, 0], "reply_every": 2}"#
+            ),
+            "invalid-message"
+        );
+        assert_eq!(
+            code(r#"{"type": "settings", "reply_every": -1}"#),
+            "malformed-json"
+        );
         assert_eq!(code(r#"{"colour": "red"}"#), "malformed-json");
         assert_eq!(code("{}"), "invalid-message");
         let many = format!(

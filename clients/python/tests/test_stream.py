@@ -87,6 +87,26 @@ def test_a_trajectory_streams_to_its_nomination(server, train_json) -> None:
     assert latest.prediction is not None and latest.prediction.condition == "b-u"
 
 
+def test_reply_every_answers_every_kth_sample_and_every_event(server, train_json) -> None:
+    samples = trajectory(train_json, 1)
+    with Client(server.url) as client, client.stream("demo") as session:
+        assert isinstance(session.recv(timeout=5), Session)
+        session.settings(reply_every=8)
+        ack = session.recv(timeout=5)
+        assert isinstance(ack, SettingsApplied) and ack.reply_every == 8
+        session.send_batch(samples)
+        messages = []
+        while not messages or not (
+            isinstance(messages[-1], Probabilities) and messages[-1].step >= len(samples) // 8 * 8
+        ):
+            messages.append(session.recv(timeout=10))
+    events = {m.step for m in messages if isinstance(m, (Eliminated, Nominated))}
+    assert events, "the trajectory causes events"
+    steps = [m.step for m in messages if isinstance(m, Probabilities)]
+    assert steps == [s for s in range(1, len(samples) + 1) if s % 8 == 0 or s in events][: len(steps)]
+    assert steps[-1] == len(samples) // 8 * 8
+
+
 def test_batches_reset_settings_and_refused_messages(server, train_json) -> None:
     samples = trajectory(train_json, 0)
     with Client(server.url) as client, client.stream("demo", theta_nom=0.95) as session:

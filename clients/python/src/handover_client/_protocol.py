@@ -51,6 +51,7 @@ class Protocol:
         self.record = record
         self.trajectory: list[dict[str, Any]] = []
         self.decision: dict[str, Any] | None = None
+        self.reply_every: int | None = None
         self.watermark = 0
         self.reset_unanswered = False
 
@@ -91,10 +92,15 @@ class Protocol:
         self.reset_unanswered = True
         return json.dumps({"type": "reset"})
 
-    def settings(self, decision: dict[str, Any]) -> str:
+    def settings(self, decision: dict[str, Any], reply_every: int | None = None) -> str:
         if self.record:
             self.decision = {**(self.decision or {}), **decision}
-        return json.dumps({"type": "settings", "decision": decision})
+        frame: dict[str, Any] = {"type": "settings", "decision": decision}
+        if reply_every is not None:
+            # Kept across resets, as the service keeps it.
+            self.reply_every = reply_every
+            frame["reply_every"] = reply_every
+        return json.dumps(frame)
 
     # ---------------------------------------------------------------- resume
 
@@ -108,8 +114,11 @@ class Protocol:
         else:
             self.watermark = self.state.step
         frames: list[tuple[str, int]] = []
-        if self.decision is not None:
-            frames.append((json.dumps({"type": "settings", "decision": self.decision}), 1))
+        if self.decision is not None or self.reply_every is not None:
+            frame: dict[str, Any] = {"type": "settings", "decision": self.decision or {}}
+            if self.reply_every is not None:
+                frame["reply_every"] = self.reply_every
+            frames.append((json.dumps(frame), 1))
         chunk = max(1, min(max_batch, max_per_s // 2 if max_per_s else max_batch))
         for i in range(0, len(self.trajectory), chunk):
             part = self.trajectory[i : i + chunk]

@@ -221,11 +221,11 @@ class AsyncStreamSession(_AsyncConnection):
     async def reset(self) -> None:
         await self._send(lambda: [self._protocol.reset()])
 
-    async def settings(self, **decision: Any) -> None:
+    async def settings(self, reply_every: int | None = None, **decision: Any) -> None:
         from .client import decision_query
 
         decision_query(decision)
-        await self._send(lambda: [self._protocol.settings(decision)])
+        await self._send(lambda: [self._protocol.settings(decision, reply_every)])
 
     async def send_raw(self, frame: str | bytes) -> None:
         """One frame as given, not checked or recorded."""

@@ -143,13 +143,15 @@ class Reset:
     """Acknowledges `reset()`: a new trajectory starts, with these decision parameters."""
 
     decision: dict[str, Any]
+    reply_every: int | None = None
 
 
 @dataclass(frozen=True)
 class SettingsApplied:
-    """Acknowledges `settings(...)`: the decision parameters now in force."""
+    """Acknowledges `settings(...)`: the decision parameters and `reply_every` now in force."""
 
     decision: dict[str, Any]
+    reply_every: int | None = None
 
 
 @dataclass(frozen=True)
@@ -273,9 +275,9 @@ def parse_message(doc: dict[str, Any]) -> Message:
         if kind == "prediction":
             return Prediction.from_json(doc)
         if kind == "reset":
-            return Reset(doc["decision"])
+            return Reset(doc["decision"], doc.get("reply_every"))
         if kind == "settings":
-            return SettingsApplied(doc["decision"])
+            return SettingsApplied(doc["decision"], doc.get("reply_every"))
         if kind == "error":
             return Error(doc["code"], doc["message"], doc.get("step"), doc.get("field"))
         if kind == "watching":

@@ -249,13 +249,15 @@ class StreamSession(_Connection):
         """Starts a new trajectory on the same model (acknowledged by a `Reset` message)."""
         self._send(lambda: [self._protocol.reset()])
 
-    def settings(self, **decision: Any) -> None:
+    def settings(self, reply_every: int | None = None, **decision: Any) -> None:
         """Decision-rule overrides (`theta_nom=0.8`), before the first sample of a trajectory
-        (acknowledged by `SettingsApplied`, or an `Error` `settings-too-late`)."""
+        (acknowledged by `SettingsApplied`, or an `Error` `settings-too-late`). `reply_every=k`:
+        `Probabilities` only for every k-th sample and for samples with an event (kept across
+        resets)."""
         from .client import decision_query
 
         decision_query(decision)
-        self._send(lambda: [self._protocol.settings(decision)])
+        self._send(lambda: [self._protocol.settings(decision, reply_every)])
 
     def send_raw(self, frame: str | bytes) -> None:
         """One frame as given, not checked or recorded (for testing the service's answers)."""
