@@ -548,7 +548,7 @@ struct Plan {
 fn trim_unanswered(pending: &mut VecDeque<(usize, Instant, bool)>, reply_every: usize) {
     while let Some(&(step, _, _)) = pending.back()
         && step != RESET_MARK
-        && !step.is_multiple_of(reply_every)
+        && step % reply_every != 0
     {
         pending.pop_back();
     }

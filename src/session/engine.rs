@@ -262,7 +262,7 @@ where
         };
         // Empty (no allocation) for almost every sample.
         let events: Vec<_> = self.session.events().collect();
-        if step.is_multiple_of(self.reply_every) || !events.is_empty() {
+        if step % self.reply_every == 0 || !events.is_empty() {
             let text = {
                 let (probabilities, active) = self.session.probabilities();
                 serde_json::to_string(&Probabilities {
