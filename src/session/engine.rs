@@ -5,8 +5,9 @@
 //! scale, bounded by the model's size); rollouts (milliseconds) run on the blocking pool, one
 //! at a time per session, and their result is sent when ready while samples keep flowing.
 //!
-//! Backpressure: the loop awaits every send before reading the next message, so a client that
-//! does not read its replies stops being read; nothing queues in the server beyond the
+//! Backpressure: the loop buffers a message's replies and awaits their flush before reading
+//! the next message (one write for the replies to a whole batch), so a client that does not
+//! read its replies stops being read; nothing queues in the server beyond the
 //! transport's bounded write buffer and one rollout. A send that waits longer than the idle
 //! timeout ends the session: a client that reads nothing cannot hold its slot forever (no
 //! close frame can reach it, so the connection is just dropped).
@@ -139,9 +140,27 @@ where
         self.write(Outbound::Text(text)).await
     }
 
-    /// One frame to the transport, within the idle timeout.
+    /// One frame to the transport's buffer, within the idle timeout; [`Loop::flush`] sends
+    /// what is buffered, once per message handled, so that the replies to a batch go out in a
+    /// few writes instead of one per frame.
     async fn write(&mut self, frame: Outbound) -> Result<(), Closed> {
-        match tokio::time::timeout(self.options.idle_timeout, self.out.send(frame)).await {
+        let idle = self.options.idle_timeout;
+        let fed = tokio::time::timeout(idle, self.out.feed(frame)).await;
+        self.within_idle(fed)
+    }
+
+    /// Sends the buffered frames, within the idle timeout.
+    async fn flush(&mut self) -> Result<(), Closed> {
+        let idle = self.options.idle_timeout;
+        let flushed = tokio::time::timeout(idle, self.out.flush()).await;
+        self.within_idle(flushed)
+    }
+
+    fn within_idle<E>(
+        &self,
+        done: Result<Result<(), E>, tokio::time::error::Elapsed>,
+    ) -> Result<(), Closed> {
+        match done {
             Ok(Ok(())) => Ok(()),
             Ok(Err(_)) => Err(Closed),
             Err(_) => {
@@ -203,12 +222,16 @@ where
         {
             live.publish(&text);
         }
-        let _ = self
+        if self
             .write(Outbound::Close {
                 code,
                 reason: reason.to_string(),
             })
-            .await;
+            .await
+            .is_ok()
+        {
+            let _ = self.flush().await;
+        }
     }
 
     async fn sample(&mut self, sample: &SampleDoc) -> Result<(), Closed> {
@@ -498,7 +521,7 @@ pub async fn run<I, O>(
         reply_every: 1,
         max_reply_lag_ms: options.lag.map_or(0.0, |l| l.max.as_secs_f64() * 1e3),
     };
-    if lp.send(&hello).await.is_err() {
+    if lp.send(&hello).await.is_err() || lp.flush().await.is_err() {
         return;
     }
     let mut deadline = Instant::now() + options.idle_timeout;
@@ -524,7 +547,8 @@ pub async fn run<I, O>(
                 let generation = lp.pending.take().map(|(g, _)| g);
                 if let Some(text) = prediction
                     && generation == Some(lp.generation)
-                    && lp.send_frame(text, Some(Kept::Prediction)).await.is_err()
+                    && (lp.send_frame(text, Some(Kept::Prediction)).await.is_err()
+                        || lp.flush().await.is_err())
                 {
                     break;
                 }
@@ -549,7 +573,9 @@ pub async fn run<I, O>(
                 let fresh = std::mem::replace(&mut waited, false);
                 match frame {
                     Inbound::Text(text) => {
-                        if lp.message(&text, received, fresh).await.is_err() {
+                        if lp.message(&text, received, fresh).await.is_err()
+                            || lp.flush().await.is_err()
+                        {
                             break;
                         }
                     }
@@ -1027,9 +1053,11 @@ mod tests {
             .map(|m| m["server_us"].as_u64().expect("server_us"))
             .collect();
         assert_eq!(server_us.len(), 30);
-        // Each earlier reply took 1 ms to send (paused time: nothing else counts).
+        // The replies are buffered and sent once the batch is handled; a frame's 1 ms send
+        // runs when the next one is buffered, after that one is encoded (paused time: nothing
+        // else counts).
         for (k, us) in server_us.iter().enumerate() {
-            assert_eq!(*us, 1000 * k as u64, "{server_us:?}");
+            assert_eq!(*us, 1000 * k.saturating_sub(1) as u64, "{server_us:?}");
         }
         assert!(messages.iter().all(|m| m["type"] != "lagging"));
     }
