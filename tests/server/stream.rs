@@ -630,6 +630,8 @@ async fn an_overloaded_session_is_warned_then_closed_with_1013_and_new_ones_wait
                 });
                 lagging = Some(m);
             }
+            // A lag that dipped under the bound and rose again is warned about again.
+            Some("lagging") => {}
             _ => panic!("unexpected {m}"),
         }
     };
