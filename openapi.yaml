@@ -732,7 +732,7 @@ paths:
         too far behind (see **Overload**).
 
         **Overload**: a reply's *lag* is how much later than the samples' own clock allows it
-        goes out: while the session finds no message waiting it is the receive-to-send time;
+        goes out: while the session keeps up (it waited at least 1 ms for the message) it is the receive-to-send time;
         while messages are found queued it also counts how far the queue has grown against
         the samples' `t` (of a batch, its newest sample's). A client that sends slower than its
         clock is never late. Past `HANDOVER_MAX_REPLY_LAG_MS` (default 100 ms) the session is

@@ -36,6 +36,10 @@ use crate::classify::{DecisionParams, EventKind};
 use crate::dataset::SampleDoc;
 use crate::model::ReadyModel;
 
+/// A wait for the client's next message at least this long means the session has caught up
+/// with it ([`super::overload`]).
+const CAUGHT_UP: Duration = Duration::from_millis(1);
+
 /// A frame from the client.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Inbound {
@@ -378,7 +382,7 @@ where
         Ok(())
     }
 
-    /// Handles one text frame, received at `received`; `waited`: whether the loop found no
+    /// Handles one text frame, received at `received`; `waited`: whether the loop waited for
     /// frame waiting since the previous one (it keeps up with the client).
     async fn message(&mut self, text: &str, received: Instant, waited: bool) -> Result<(), Closed> {
         let parsed = parse(text);
@@ -525,8 +529,11 @@ pub async fn run<I, O>(
         return;
     }
     let mut deadline = Instant::now() + options.idle_timeout;
-    // Whether the transport had no frame ready at some point since the last one was taken.
-    let mut waited = true;
+    // Since when the transport has had no whole frame ready (`None`: one was ready at once). A
+    // wait of at least `CAUGHT_UP` means the loop has caught up with its client; a shorter one
+    // is a large frame arriving in pieces.
+    let mut idle_since: Option<Instant> = None;
+    let mut first = true;
     loop {
         let pending = async {
             match lp.pending.as_mut() {
@@ -556,7 +563,9 @@ pub async fn run<I, O>(
             }
             frame = timeout_at(deadline, std::future::poll_fn(|cx| {
                 let next = incoming.poll_next_unpin(cx);
-                waited |= next.is_pending();
+                if next.is_pending() && idle_since.is_none() {
+                    idle_since = Some(Instant::now());
+                }
                 next
             })) => {
                 let frame = match frame {
@@ -570,7 +579,10 @@ pub async fn run<I, O>(
                 };
                 let received = Instant::now();
                 deadline = received + options.idle_timeout;
-                let fresh = std::mem::replace(&mut waited, false);
+                let fresh = std::mem::replace(&mut first, false)
+                    || idle_since
+                        .take()
+                        .is_some_and(|since| received.duration_since(since) >= CAUGHT_UP);
                 match frame {
                     Inbound::Text(text) => {
                         if lp.message(&text, received, fresh).await.is_err()

@@ -4,9 +4,8 @@
 //! A session's **reply lag** is how much later than it could be a reply goes out: the time
 //! from receiving the message to sending the reply, plus how long the message waited in the
 //! transport before the session read it. The wait is estimated from the samples' own clock:
-//! while the session keeps up (it found no message waiting at least once since the previous
-//! message), the lag is just the receive-to-send time and the message's `wall - t` offset is
-//! the reference; while messages are found already waiting, every later message is compared
+//! while the session keeps up (it waited at least 1 ms for the message), the lag is just the
+//! receive-to-send time and the message's `wall - t` offset is the reference; while messages are found already waiting, every later message is compared
 //! with that reference, so a queue that grows shows up as lag that grows by as much. A client
 //! that sends slower than its samples' clock (a pause, a slow replay) is always waited for,
 //! so it never looks late. Of a batch, only its newest sample counts (its older ones are old
@@ -87,7 +86,7 @@ impl LagClock {
     }
 
     /// A message received at `received` whose newest sample has time `t`; `waited`: whether
-    /// the session found no message waiting since the previous one.
+    /// the session waited for it (it had caught up with its client).
     pub fn received(&mut self, received: Instant, t: f64, waited: bool) {
         let epoch = *self.epoch.get_or_insert(received);
         let offset = received.duration_since(epoch).as_secs_f64() - t;
