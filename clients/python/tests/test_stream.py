@@ -25,6 +25,7 @@ from handover_client import (
     Probabilities,
     RateLimited,
     Reset,
+    ServerOverloaded,
     ServerShuttingDown,
     Session,
     SettingsApplied,
@@ -86,6 +87,26 @@ def test_a_trajectory_streams_to_its_nomination(server, train_json) -> None:
     assert latest.prediction is not None and latest.prediction.condition == "b-u"
 
 
+def test_reply_every_answers_every_kth_sample_and_every_event(server, train_json) -> None:
+    samples = trajectory(train_json, 1)
+    with Client(server.url) as client, client.stream("demo") as session:
+        assert isinstance(session.recv(timeout=5), Session)
+        session.settings(reply_every=8)
+        ack = session.recv(timeout=5)
+        assert isinstance(ack, SettingsApplied) and ack.reply_every == 8
+        session.send_batch(samples)
+        messages = []
+        while not messages or not (
+            isinstance(messages[-1], Probabilities) and messages[-1].step >= len(samples) // 8 * 8
+        ):
+            messages.append(session.recv(timeout=10))
+    events = {m.step for m in messages if isinstance(m, (Eliminated, Nominated))}
+    assert events, "the trajectory causes events"
+    steps = [m.step for m in messages if isinstance(m, Probabilities)]
+    assert steps == [s for s in range(1, len(samples) + 1) if s % 8 == 0 or s in events][: len(steps)]
+    assert steps[-1] == len(samples) // 8 * 8
+
+
 def test_batches_reset_settings_and_refused_messages(server, train_json) -> None:
     samples = trajectory(train_json, 0)
     with Client(server.url) as client, client.stream("demo", theta_nom=0.95) as session:
@@ -113,9 +134,11 @@ def test_batches_reset_settings_and_refused_messages(server, train_json) -> None
         assert isinstance(refused, Error)
         assert (refused.code, refused.step, refused.field) == ("invalid-sample", 51, "orientation")
         session.send_sample((samples[50]["t"], samples[50]["position"], samples[50]["orientation"]))
-        assert session.recv(timeout=5) == Probabilities(
+        answer = session.recv(timeout=5)
+        assert answer == Probabilities(
             51, samples[50]["t"], session.latest.probabilities, session.latest.eliminated
         )
+        assert isinstance(answer.server_us, int) and answer.server_us >= 0
 
         session.reset()
         reset = next(
@@ -212,6 +235,7 @@ def test_every_documented_close_code_has_its_exception() -> None:
         1006: ConnectionLost,
         1009: MessageTooBig,
         1011: InternalServerError,
+        1013: ServerOverloaded,
         4408: IdleTimeout,
         4429: RateLimited,
     }

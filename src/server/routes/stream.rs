@@ -8,6 +8,10 @@
 //!
 //! A message or frame over [`protocol::MAX_MESSAGE_BYTES`] ends the loop as a close would, and
 //! the adapter then sends the close 1009 ([`TooBig::close`]): the loops never see the error.
+//!
+//! A new session is also refused (503 `overloaded`) while the server is over capacity: while
+//! one in ten open sessions has replies later than `HANDOVER_MAX_REPLY_LAG_MS`
+//! ([`crate::session::overload`]).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -29,11 +33,12 @@ use crate::server::problem::{Kind, Problem};
 use crate::server::registry::files::now;
 use crate::session::engine::{self, Inbound, Outbound, SessionOptions};
 use crate::session::live::{self, LiveSession};
+use crate::session::overload::{LagPolicy, OVER_CAPACITY_ONE_IN, OverCapacity};
 use crate::session::protocol;
 
 /// `GET /v1/models/{id}/stream`: 404 / 409 before the upgrade for an unknown or unready
-/// model, 503 when the server holds its limit of sessions; query parameters override the
-/// model's decision parameters.
+/// model, 503 when the server holds its limit of sessions or is over capacity; query
+/// parameters override the model's decision parameters.
 pub async fn handler(
     state: AppStateRef,
     Path(id): Path<String>,
@@ -49,6 +54,9 @@ pub async fn handler(
         .with(&overrides)
         .map_err(|e| Problem::invalid_param("?", e))?;
     let upgrade = require_upgrade(upgrade)?;
+    if let Some(refused) = over_capacity(&state) {
+        return Ok(refused);
+    }
     let permit = match session_permit(&state) {
         Ok(permit) => permit,
         Err(refused) => return Ok(refused),
@@ -64,9 +72,12 @@ pub async fn handler(
         refresh_steps: state.config.prediction_refresh_steps,
         max_messages_per_s: state.config.max_messages_per_s,
         rollouts: state.rollouts.clone(),
+        lag: LagPolicy::new(state.config.max_reply_lag),
+        capacity: Some(state.capacity.clone()),
     };
     let state: Arc<AppState> = state.0.clone();
     Ok(upgrade
+        .read_buffer_size(READ_BUFFER_BYTES)
         .max_message_size(protocol::MAX_MESSAGE_BYTES)
         .max_frame_size(protocol::MAX_MESSAGE_BYTES)
         .max_write_buffer_size(4 * protocol::MAX_MESSAGE_BYTES)
@@ -76,6 +87,11 @@ pub async fn handler(
             serve_socket(socket, ready, options, state).await;
         }))
 }
+
+/// Bytes read from the socket at a time. The WebSocket codec zero-fills this much before
+/// every read (tungstenite's default, 128 KiB, was half the server's per-sample instructions);
+/// a sample is ~130 bytes, and a larger message still arrives whole over several reads.
+pub(super) const READ_BUFFER_BYTES: usize = 8 * 1024;
 
 pub(super) type UpgradeRequest =
     Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>;
@@ -110,6 +126,22 @@ pub(super) fn session_permit(state: &AppStateRef) -> Result<OwnedSemaphorePermit
             .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
         response
     })
+}
+
+/// The 503 to answer while the server is over capacity.
+fn over_capacity(state: &AppStateRef) -> Option<Response> {
+    let OverCapacity { open, lagging } = state.capacity.over()?;
+    let detail = format!(
+        "the server is over capacity: {lagging} of its {open} open sessions have replies more \
+         than {} ms late (HANDOVER_MAX_REPLY_LAG_MS; refused while one in {OVER_CAPACITY_ONE_IN} lags)",
+        state.config.max_reply_lag.as_millis()
+    );
+    let mut response =
+        Problem::new(StatusCode::SERVICE_UNAVAILABLE, Kind::Overloaded, detail).into_response();
+    response
+        .headers_mut()
+        .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
+    Some(response)
 }
 
 /// Set when the client sent a message over the size limit; the stream then ended.
@@ -270,6 +302,7 @@ pub async fn watch(
     };
     let state: Arc<AppState> = state.0.clone();
     Ok(upgrade
+        .read_buffer_size(READ_BUFFER_BYTES)
         .max_message_size(protocol::MAX_MESSAGE_BYTES)
         .on_upgrade(move |socket| async move {
             let _permit = permit;
