@@ -1,12 +1,14 @@
-//! Reads what a handler left of a request body before the response goes out.
+//! Reads what a handler left of a request body while the response goes out.
 //!
 //! Many answers are decided before the body is needed: a 401, a 404 for an unknown model, a
 //! 415, a 413 at the size limit. If the server then closes a socket that still holds unread
 //! request bytes, the kernel resets the connection, and a client still uploading can lose the
 //! answer (`IncompleteMessage` in hyper, "connection reset" in curl). So every request body is
-//! shared with this middleware, which discards the remainder (at most
-//! [`Config::max_body_bytes`](super::Config::max_body_bytes) more, for at most
-//! [`DRAIN_TIMEOUT`]) once the handler has answered.
+//! shared with this middleware: once the handler has answered, the response is returned at
+//! once and a task discards the remainder (at most twice
+//! [`Config::max_body_bytes`](super::Config::max_body_bytes): a larger announced body is
+//! refused unread in [`super::guard`]; for at most [`DRAIN_TIMEOUT`]) while hyper writes it. A client that announced a body and then stalls
+//! gets its answer without waiting for the drain.
 
 use std::pin::Pin;
 use std::sync::{Arc, Mutex, PoisonError};
@@ -69,7 +71,8 @@ pub async fn unread_bodies(
     let response = next.run(request).await;
     let rest = std::mem::take(&mut *shared.lock().unwrap_or_else(PoisonError::into_inner));
     if !rest.is_end_stream() {
-        discard(rest, state.config.max_body_bytes).await;
+        // The connection keeps reading the body into `rest` while it writes the response.
+        tokio::spawn(discard(rest, 2 * state.config.max_body_bytes));
     }
     response
 }

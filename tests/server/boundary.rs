@@ -354,28 +354,32 @@ async fn preflights_need_no_token_even_with_auth_reads() {
     server.stop().await;
 }
 
+/// Just over the limit (the body drained after the answer), far over it (never read), and
+/// 100 GB: the client sends a few bytes and stalls, and the 413 comes within 1 s all the same.
 #[tokio::test]
 async fn an_announced_over_limit_body_gets_413_at_once_without_being_sent() {
     let dir = tempfile::tempdir().expect("dir");
     let server = TestServer::start(dir.path()).await;
-    let mut tcp = TcpStream::connect(addr_of(&server))
-        .await
-        .expect("connects");
-    tcp.write_all(
-        b"POST /v1/training-sets HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n\
-          Content-Length: 100000000000\r\n\r\n{\"name\":",
-    )
-    .await
-    .expect("writes");
-    let start = Instant::now();
-    let mut buf = vec![0u8; 4096];
-    let n = tokio::time::timeout(Duration::from_secs(1), tcp.read(&mut buf))
-        .await
-        .expect("an answer within 1 s")
-        .expect("reads");
-    let text = String::from_utf8_lossy(&buf[..n]);
-    assert!(text.starts_with("HTTP/1.1 413"), "{text}");
-    assert!(start.elapsed() < Duration::from_secs(1));
+    let limit = test_config().max_body_bytes as u64;
+    for announced in [limit + 1, limit + limit / 2, 3 * limit, 100_000_000_000] {
+        let mut tcp = TcpStream::connect(addr_of(&server))
+            .await
+            .expect("connects");
+        let head = format!(
+            "POST /v1/training-sets HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json\r\n\
+             Content-Length: {announced}\r\n\r\n{{\"name\":"
+        );
+        tcp.write_all(head.as_bytes()).await.expect("writes");
+        let start = Instant::now();
+        let mut buf = vec![0u8; 4096];
+        let n = tokio::time::timeout(Duration::from_secs(1), tcp.read(&mut buf))
+            .await
+            .unwrap_or_else(|_| panic!("an answer within 1 s for Content-Length {announced}"))
+            .expect("reads");
+        let text = String::from_utf8_lossy(&buf[..n]);
+        assert!(text.starts_with("HTTP/1.1 413"), "{announced}: {text}");
+        assert!(start.elapsed() < Duration::from_secs(1));
+    }
     server.stop().await;
 }
 

@@ -275,6 +275,21 @@ pub async fn read_body(state: &AppState, request: Request) -> Result<RequestBody
         .get(header::CONTENT_LENGTH)
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.trim().parse::<u64>().ok());
+    let limit = state.config.max_body_bytes;
+    if let Some(length) = announced
+        && length > limit as u64
+    {
+        // Answered before any of it is read: a client that announced it and stalls still
+        // gets the 413 (the rest is drained while the answer goes out, `drain`).
+        return Err(Problem::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            Kind::TooLarge,
+            format!(
+                "Content-Length {length} exceeds the limit of {limit} bytes \
+                 (HANDOVER_MAX_BODY_BYTES)"
+            ),
+        ));
+    }
     let large = match announced {
         Some(n) => n > LARGE_BODY_BYTES as u64,
         None => !axum::body::HttpBody::is_end_stream(request.body()),
@@ -292,7 +307,7 @@ pub async fn read_body(state: &AppState, request: Request) -> Result<RequestBody
     };
     let raw = Bytes::from_request(request, &()).await;
     Ok(RequestBody {
-        bytes: body(raw, state.config.max_body_bytes)?,
+        bytes: body(raw, limit)?,
         _permit: permit,
     })
 }
