@@ -219,9 +219,11 @@ def test_close_codes_are_exceptions(server, start_server, train_json) -> None:
 
 
 def test_a_message_over_1_mib_closes_with_1009(server) -> None:
+    # The server may close while the message is still being written: the close then surfaces
+    # from the send, otherwise from the next read.
     with Client(server.url) as client, client.stream("demo") as session:
-        session.send_raw("x" * ((1 << 20) + 10))
         with pytest.raises(MessageTooBig) as big:
+            session.send_raw("x" * ((1 << 20) + 10))
             list(session)
         assert big.value.code == 1009
 
