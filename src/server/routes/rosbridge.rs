@@ -11,7 +11,9 @@ use axum::response::Response;
 
 use super::AppStateRef;
 use super::models::find_ready;
-use super::stream::{READ_BUFFER_BYTES, UpgradeRequest, require_upgrade, session_permit, split};
+use super::stream::{
+    READ_BUFFER_BYTES, READ_LIMIT_BYTES, UpgradeRequest, require_upgrade, session_permit, split,
+};
 use crate::rosbridge::{self, Bridge};
 use crate::server::AppState;
 use crate::server::problem::Problem;
@@ -27,8 +29,8 @@ pub async fn handler(state: AppStateRef, upgrade: UpgradeRequest) -> Result<Resp
     let state: Arc<AppState> = state.0.clone();
     Ok(upgrade
         .read_buffer_size(READ_BUFFER_BYTES)
-        .max_message_size(MAX_MESSAGE_BYTES)
-        .max_frame_size(MAX_MESSAGE_BYTES)
+        .max_message_size(READ_LIMIT_BYTES)
+        .max_frame_size(READ_LIMIT_BYTES)
         .max_write_buffer_size(4 * MAX_MESSAGE_BYTES)
         .on_upgrade(move |socket| async move {
             let _permit = permit;

@@ -78,8 +78,8 @@ pub async fn handler(
     let state: Arc<AppState> = state.0.clone();
     Ok(upgrade
         .read_buffer_size(READ_BUFFER_BYTES)
-        .max_message_size(protocol::MAX_MESSAGE_BYTES)
-        .max_frame_size(protocol::MAX_MESSAGE_BYTES)
+        .max_message_size(READ_LIMIT_BYTES)
+        .max_frame_size(READ_LIMIT_BYTES)
         .max_write_buffer_size(4 * protocol::MAX_MESSAGE_BYTES)
         .on_upgrade(move |socket| async move {
             let _permit = permit;
@@ -92,6 +92,13 @@ pub async fn handler(
 /// every read (tungstenite's default, 128 KiB, was half the server's per-sample instructions);
 /// a sample is ~130 bytes, and a larger message still arrives whole over several reads.
 pub(super) const READ_BUFFER_BYTES: usize = 8 * 1024;
+
+/// The largest message or frame the codec reads whole: twice the protocol's limit. A message
+/// over [`protocol::MAX_MESSAGE_BYTES`] but within this is read to its end and then answered
+/// with 1009, so the close frame is not lost to a reset of a socket left holding unread bytes;
+/// above this the codec stops reading at the frame header and the 1009 is sent all the same,
+/// best effort.
+pub(super) const READ_LIMIT_BYTES: usize = 2 * protocol::MAX_MESSAGE_BYTES;
 
 pub(super) type UpgradeRequest =
     Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>;
@@ -194,6 +201,14 @@ pub(super) fn split(
         let seen = seen.clone();
         async move {
             match m {
+                Ok(Message::Text(t)) if t.len() > protocol::MAX_MESSAGE_BYTES => {
+                    seen.0.store(true, Ordering::Relaxed);
+                    Some(Inbound::Close)
+                }
+                Ok(Message::Binary(b)) if b.len() > protocol::MAX_MESSAGE_BYTES => {
+                    seen.0.store(true, Ordering::Relaxed);
+                    Some(Inbound::Close)
+                }
                 Ok(Message::Text(t)) => Some(Inbound::Text(t.as_str().to_owned())),
                 Ok(Message::Binary(_)) => Some(Inbound::Binary),
                 Ok(Message::Close(_)) => Some(Inbound::Close),
@@ -303,7 +318,8 @@ pub async fn watch(
     let state: Arc<AppState> = state.0.clone();
     Ok(upgrade
         .read_buffer_size(READ_BUFFER_BYTES)
-        .max_message_size(protocol::MAX_MESSAGE_BYTES)
+        .max_message_size(READ_LIMIT_BYTES)
+        .max_frame_size(READ_LIMIT_BYTES)
         .on_upgrade(move |socket| async move {
             let _permit = permit;
             serve_watcher(socket, live, state).await;
