@@ -5,24 +5,9 @@
 
 use std::time::{Duration, Instant};
 
-use crate::cancel::Process;
+use crate::process::{Process, status_bytes};
 use crate::support::small_set;
 use bytes::Bytes;
-
-/// `VmHWM` of the process, bytes.
-fn peak_resident(pid: u32) -> u64 {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).expect("status");
-    let line = status
-        .lines()
-        .find(|l| l.starts_with("VmHWM:"))
-        .expect("VmHWM");
-    let kb: u64 = line
-        .split_whitespace()
-        .nth(1)
-        .and_then(|v| v.parse().ok())
-        .expect("kB");
-    kb * 1024
-}
 
 async fn post(server: &Process, path: &str, body: Bytes) -> u16 {
     server
@@ -46,14 +31,14 @@ async fn twelve_concurrent_large_bodies_are_not_all_held_in_memory_at_once() {
     let mut doc = vec![b' '; size];
     doc[size - 1] = b'1';
     let body = Bytes::from(doc);
-    let before = peak_resident(server.pid());
+    let before = status_bytes(&server.pid().to_string(), "VmHWM");
     let start = Instant::now();
     let statuses = futures_util::future::join_all(
         (0..12).map(|_| post(&server, "/v1/training-sets", body.clone())),
     )
     .await;
     assert!(statuses.iter().all(|&s| s == 400), "{statuses:?}");
-    let grown = peak_resident(server.pid()).saturating_sub(before);
+    let grown = status_bytes(&server.pid().to_string(), "VmHWM").saturating_sub(before);
     eprintln!(
         "12 x 40 MB bodies: VmHWM grew by {} MB in {:.1} s",
         grown >> 20,

@@ -4,142 +4,12 @@
 
 use std::io::Write as _;
 use std::net::TcpStream;
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
+use crate::process::Process;
 use crate::support::{quick_options, small_set};
-
-/// A `handover serve` process on a free loopback port.
-pub struct Process {
-    child: Child,
-    pub base: String,
-    pub client: reqwest::Client,
-}
-
-impl Process {
-    pub async fn start(dir: &std::path::Path, args: &[&str]) -> Self {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .and_then(|l| l.local_addr())
-            .expect("free port")
-            .port();
-        let child = Command::new(env!("CARGO_BIN_EXE_handover"))
-            .args([
-                "serve",
-                "--addr",
-                &format!("127.0.0.1:{port}"),
-                "--log",
-                "warn",
-            ])
-            .arg("--models-dir")
-            .arg(dir)
-            .args(args)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("server starts");
-        let base = format!("http://127.0.0.1:{port}");
-        let client = reqwest::Client::new();
-        let deadline = Instant::now() + Duration::from_secs(30);
-        while client.get(format!("{base}/healthz")).send().await.is_err() {
-            assert!(Instant::now() < deadline, "server did not come up");
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-        Self {
-            child,
-            base,
-            client,
-        }
-    }
-
-    pub fn pid(&self) -> u32 {
-        self.child.id()
-    }
-
-    /// CPU seconds the process has used (user + system).
-    pub fn cpu_seconds(&self) -> f64 {
-        let stat = std::fs::read_to_string(format!("/proc/{}/stat", self.pid())).expect("stat");
-        // Fields after the command name, which is in parentheses and may hold spaces.
-        let rest = &stat[stat.rfind(')').expect("comm") + 2..];
-        let fields: Vec<&str> = rest.split_whitespace().collect();
-        // utime and stime are fields 14 and 15 of the line, 12 and 13 after the name.
-        let ticks: u64 =
-            fields[11].parse::<u64>().expect("utime") + fields[12].parse::<u64>().expect("stime");
-        ticks as f64 / clock_ticks_per_second()
-    }
-
-    /// CPU seconds used over the next `window`.
-    pub async fn cpu_over(&self, window: Duration) -> f64 {
-        let before = self.cpu_seconds();
-        tokio::time::sleep(window).await;
-        self.cpu_seconds() - before
-    }
-
-    pub async fn post_json(&self, path: &str, body: &Value) -> (u16, Value) {
-        let response = self
-            .client
-            .post(format!("{}{path}", self.base))
-            .json(body)
-            .send()
-            .await
-            .expect("sent");
-        let status = response.status().as_u16();
-        (status, response.json().await.unwrap_or(Value::Null))
-    }
-
-    pub async fn get(&self, path: &str) -> (u16, Value) {
-        let response = self
-            .client
-            .get(format!("{}{path}", self.base))
-            .send()
-            .await
-            .expect("sent");
-        let status = response.status().as_u16();
-        (status, response.json().await.unwrap_or(Value::Null))
-    }
-
-    /// A fitted model of `set` with `options`; returns its id.
-    pub async fn fitted(&self, set: &Value, options: Value) -> String {
-        let (status, created) = self.post_json("/v1/training-sets", set).await;
-        assert_eq!(status, 201, "{created}");
-        let (status, model) = self
-            .post_json(
-                "/v1/models",
-                &json!({ "training_set": created["id"], "options": options }),
-            )
-            .await;
-        assert_eq!(status, 202, "{model}");
-        let id = model["id"].as_str().expect("id").to_string();
-        let deadline = Instant::now() + Duration::from_secs(120);
-        loop {
-            let (_, model) = self.get(&format!("/v1/models/{id}")).await;
-            match model["status"].as_str() {
-                Some("ready") => return id,
-                Some("queued" | "fitting") => {}
-                other => panic!("fit ended {other:?}: {model}"),
-            }
-            assert!(Instant::now() < deadline, "fit did not finish");
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
-    }
-}
-
-impl Drop for Process {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-/// `sysconf(_SC_CLK_TCK)`: 100 on every Linux this runs on (`getconf CLK_TCK` says so).
-fn clock_ticks_per_second() -> f64 {
-    let out = Command::new("getconf").arg("CLK_TCK").output();
-    out.ok()
-        .and_then(|o| String::from_utf8(o.stdout).ok())
-        .and_then(|s| s.trim().parse().ok())
-        .unwrap_or(100.0)
-}
 
 /// A test set whose evaluation with the DTW-1NN baseline takes the server many CPU seconds.
 fn slow_test_set() -> Value {
@@ -187,8 +57,10 @@ async fn timed_out_evaluations_and_hung_up_clients_stop_their_work() {
     )
     .expect("head");
     tcp.write_all(&body).expect("body");
-    let busy = server.cpu_over(Duration::from_secs(1)).await;
-    assert!(busy > 0.2, "the evaluation did not start ({busy:.2} CPU-s)");
+    assert!(
+        server.computes(0.2, Duration::from_secs(10)).await,
+        "the evaluation did not start"
+    );
     drop(tcp);
     tokio::time::sleep(Duration::from_secs(1)).await;
     let spent = server.cpu_over(Duration::from_secs(2)).await;
@@ -227,8 +99,12 @@ async fn deleting_a_running_fit_stops_it_within_a_second_and_leaves_nothing() {
         assert!(Instant::now() < deadline, "the fit did not start");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    let busy = server.cpu_over(Duration::from_secs(1)).await;
-    assert!(busy > 0.2, "the fit is not computing ({busy:.2} CPU-s)");
+    assert!(
+        server.computes(0.2, Duration::from_secs(10)).await,
+        "the fit is not computing"
+    );
+    let (_, model) = server.get(&format!("/v1/models/{id}")).await;
+    assert_eq!(model["status"], "fitting", "{model}");
 
     let deleted = server
         .client
@@ -294,14 +170,15 @@ async fn a_timed_out_import_stops_rebuilding_the_model() {
         .await;
     let (status, model) = server.get(&format!("/v1/models/{id}/export")).await;
     assert_eq!(status, 200);
-    // Three conditions of 2,000 GP inputs: six factorisations of 2,000 x 2,000 each, many
-    // CPU seconds to rebuild.
+    // Six conditions of 2,000 GP inputs: six factorisations of 2,000 x 2,000 each, about 4
+    // CPU seconds to rebuild on a quiet machine, twice the timeout (with three the rebuild
+    // could end with the timeout, and the model be stored as the 408 went out).
     let first = model["conditions"][0].clone();
     let input = first["gp"]["inputs"][0].clone();
     let target = first["gp"]["targets"][0].clone();
     let mut big = model.clone();
     big["conditions"] = json!(
-        (0..3)
+        (0..6)
             .map(|i| {
                 let mut c = first.clone();
                 c["label"] = json!(format!("c{i}"));

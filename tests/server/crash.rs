@@ -3,53 +3,12 @@
 //! ever loaded, the fit that was running is reported `interrupted`, and every model that was
 //! ready is intact (it classifies exactly as before).
 
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
+use crate::process::Process;
 use crate::support::{TestServer, quick_options, small_set};
-
-struct Process {
-    child: Child,
-    base: String,
-}
-
-impl Process {
-    async fn start(dir: &std::path::Path) -> Self {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .and_then(|l| l.local_addr())
-            .expect("free port")
-            .port();
-        let child = Command::new(env!("CARGO_BIN_EXE_handover"))
-            .args([
-                "serve",
-                "--addr",
-                &format!("127.0.0.1:{port}"),
-                "--log",
-                "warn",
-            ])
-            .arg("--models-dir")
-            .arg(dir)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("server starts");
-        let base = format!("http://127.0.0.1:{port}");
-        let client = reqwest::Client::new();
-        let deadline = Instant::now() + Duration::from_secs(30);
-        while client.get(format!("{base}/healthz")).send().await.is_err() {
-            assert!(Instant::now() < deadline, "server did not come up");
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-        Self { child, base }
-    }
-
-    fn kill(mut self) {
-        self.child.kill().expect("SIGKILL");
-        self.child.wait().expect("reaped");
-    }
-}
 
 async fn post(base: &str, path: &str, body: &Value) -> Value {
     reqwest::Client::new()
@@ -82,7 +41,7 @@ async fn status(base: &str, id: &str) -> String {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigkill_during_fits_and_writes_loses_nothing_ready() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let server = Process::start(dir.path()).await;
+    let server = Process::start(dir.path(), &[]).await;
     let set = post(
         &server.base,
         "/v1/training-sets",
@@ -123,7 +82,7 @@ async fn sigkill_during_fits_and_writes_loses_nothing_ready() {
     // 2. Killed at spread-out moments of quick fits, so some kills land near the model write.
     let mut killed_fits = vec![slow.clone()];
     for delay_ms in [50u64, 400, 900, 1500, 2500] {
-        let server = Process::start(dir.path()).await;
+        let server = Process::start(dir.path(), &[]).await;
         let fit = post(
             &server.base,
             "/v1/models",

@@ -11,6 +11,7 @@ mod crash;
 mod errors;
 mod flood;
 mod memory;
+mod process;
 mod readme;
 mod registry;
 mod stream;

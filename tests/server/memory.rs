@@ -9,22 +9,8 @@ use handover::dataset::synth::{SynthOptions, generate};
 use handover::server::Config;
 use serde_json::{Value, json};
 
+use crate::process::status_bytes;
 use crate::support::{TestServer, test_config};
-
-/// VmRSS of this process (the test server runs in it), bytes.
-fn vm_rss() -> u64 {
-    let status = fs::read_to_string("/proc/self/status").expect("/proc/self/status");
-    let line = status
-        .lines()
-        .find(|l| l.starts_with("VmRSS:"))
-        .expect("VmRSS");
-    let kb: u64 = line
-        .split_whitespace()
-        .nth(1)
-        .and_then(|v| v.parse().ok())
-        .expect("kB");
-    kb * 1024
-}
 
 /// A valid small model exported from a fit, as JSON.
 async fn small_model(server: &TestServer) -> Value {
@@ -80,7 +66,7 @@ async fn an_import_over_the_budget_is_refused_from_its_sizes_before_anything_is_
     let model = small_model(&server).await;
     // 45 conditions of 2,500 inputs: about 13.5 GB of factors if built.
     let bomb = serde_json::to_vec(&inflated(&model, 45, 2_500)).expect("encode");
-    let rss_before = vm_rss();
+    let rss_before = status_bytes("self", "VmRSS");
     let start = Instant::now();
     let reply = server
         .call(
@@ -97,7 +83,7 @@ async fn an_import_over_the_budget_is_refused_from_its_sizes_before_anything_is_
         "{detail}"
     );
     assert!(took < Duration::from_secs(5), "{took:?}");
-    let grown = vm_rss().saturating_sub(rss_before);
+    let grown = status_bytes("self", "VmRSS").saturating_sub(rss_before);
     assert!(grown < 300 << 20, "VmRSS grew by {grown} bytes");
 
     // Two of 4,000 inputs: each about 770 MB, over the per-model limit; one of 2,000 (192 MB)
