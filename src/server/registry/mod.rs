@@ -40,6 +40,14 @@ const MODEL_SUFFIX: &str = ".model.json";
 const RECORD_SUFFIX: &str = ".record.json";
 const SETS_DIR: &str = "training-sets";
 
+/// Why [`Registry::import_model`] stored nothing.
+#[derive(Debug)]
+pub enum NotImported {
+    OverBudget(OverBudget),
+    /// The request was cancelled (timed out, or its client left) before the model was written.
+    Cancelled,
+}
+
 /// Where a model is in its life.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -374,21 +382,28 @@ impl Registry {
     }
 
     /// Stores a model file from elsewhere under a new id, ready at once, if it fits the
-    /// memory budget (`Ok(Err)` otherwise, nothing written).
+    /// memory budget and `cancel` is not set by the time its classifier is built (`Ok(Err)`
+    /// otherwise, nothing written): a request that timed out while the index was built does
+    /// not leave a model behind its 408.
     pub fn import_model(
         &self,
         model: Model,
         name: Option<String>,
-    ) -> io::Result<Result<Arc<ModelEntry>, OverBudget>> {
+        cancel: &Cancel,
+    ) -> io::Result<Result<Arc<ModelEntry>, NotImported>> {
         let bytes_needed = Counts::of_model(&model).bytes();
         if let Err(e) = self.reserve(bytes_needed) {
-            return Ok(Err(e));
+            return Ok(Err(NotImported::OverBudget(e)));
         }
-        let stored = self.store_imported(model, name);
+        let stored = self.store_imported(model, name, cancel);
         match stored {
-            Ok(entry) => {
+            Ok(Some(entry)) => {
                 entry.memory_bytes.store(bytes_needed, Ordering::Relaxed);
                 Ok(Ok(entry))
+            }
+            Ok(None) => {
+                self.release(bytes_needed);
+                Ok(Err(NotImported::Cancelled))
             }
             Err(e) => {
                 self.release(bytes_needed);
@@ -397,7 +412,13 @@ impl Registry {
         }
     }
 
-    fn store_imported(&self, model: Model, name: Option<String>) -> io::Result<Arc<ModelEntry>> {
+    /// `None`: cancelled after the classifier was built, before anything was written.
+    fn store_imported(
+        &self,
+        model: Model,
+        name: Option<String>,
+        cancel: &Cancel,
+    ) -> io::Result<Option<Arc<ModelEntry>>> {
         let id = files::new_id("m-");
         let record = ModelRecord::new(
             id.clone(),
@@ -408,14 +429,15 @@ impl Registry {
             model.options.clone(),
         );
         let bytes = serde_json::to_vec(&model).map_err(io::Error::other)?;
+        let ready = Arc::new(ReadyModel::new(model));
+        if cancel.is_cancelled() {
+            return Ok(None);
+        }
         write_atomic(&self.model_path(&id), &bytes)?;
         self.write_record(&record)?;
-        let entry = Arc::new(ModelEntry::new(
-            record,
-            Some(Arc::new(ReadyModel::new(model))),
-        ));
+        let entry = Arc::new(ModelEntry::new(record, Some(ready)));
         write(&self.models).insert(id, entry.clone());
-        Ok(entry)
+        Ok(Some(entry))
     }
 
     pub fn models(&self) -> Vec<Arc<ModelEntry>> {
@@ -793,4 +815,54 @@ pub fn read_model(path: &Path) -> Result<Model, String> {
     let model = Model::from_json(&bytes).map_err(|e| e.to_string())?;
     model.check().map_err(|e| e.to_string())?;
     Ok(model)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::synth::{SynthOptions, generate};
+
+    fn small_model() -> Model {
+        let set = TrainingSet::from_doc(generate(&SynthOptions {
+            seed: 5,
+            conditions: 2,
+            trajectories: 3,
+            rate_hz: 60.0,
+        }))
+        .expect("set");
+        let mut options = ModelOptions::default();
+        options.fit.max_points = Some(80);
+        options.fit.hyper_points = Some(40);
+        options.calibrate = false;
+        Model::fit(&set, "small", options, &|_| {}).expect("fit")
+    }
+
+    #[test]
+    fn a_cancelled_import_writes_nothing_and_gives_its_memory_back() {
+        let dir = tempfile::tempdir().expect("dir");
+        let registry =
+            Registry::open(dir.path(), &Limits::default(), Budget::UNLIMITED).expect("open");
+        let files_before = fs::read_dir(dir.path()).expect("dir").count();
+        let cancel = Cancel::new();
+        cancel.cancel();
+        let refused = registry
+            .import_model(small_model(), None, &cancel)
+            .expect("no disk error");
+        assert!(
+            matches!(refused, Err(NotImported::Cancelled)),
+            "{refused:?}"
+        );
+        assert!(registry.models().is_empty());
+        assert_eq!(registry.memory_in_use(), 0);
+        assert_eq!(fs::read_dir(dir.path()).expect("dir").count(), files_before);
+
+        // The same import, not cancelled, is stored and counted.
+        let entry = registry
+            .import_model(small_model(), None, &Cancel::new())
+            .expect("no disk error")
+            .expect("stored");
+        assert_eq!(registry.models().len(), 1);
+        assert!(registry.memory_in_use() > 0);
+        assert!(registry.model_path(&entry.id()).exists());
+    }
 }

@@ -20,7 +20,7 @@ use crate::model::memory::{Counts, OverBudget};
 use crate::model::{Model, ModelError, ModelOptions, PoseSpread};
 use crate::server::fits::{FitJob, QueueFull};
 use crate::server::problem::{Kind, Problem};
-use crate::server::registry::{ModelEntry, Status};
+use crate::server::registry::{ModelEntry, NotImported, Status};
 
 /// A model as the API shows it.
 #[derive(Debug, Clone, Serialize)]
@@ -344,9 +344,12 @@ pub async fn import(
             return Err(cancelled());
         }
         registry
-            .import_model(model, query.name)
+            .import_model(model, query.name, cancel)
             .map_err(|e| Problem::internal(format!("models directory: {e}")))?
-            .map_err(over_budget)
+            .map_err(|e| match e {
+                NotImported::OverBudget(e) => over_budget(e),
+                NotImported::Cancelled => cancelled(),
+            })
     })
     .await??;
     tracing::info!(model = %entry.id(), "model imported");
