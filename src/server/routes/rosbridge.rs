@@ -12,7 +12,8 @@ use axum::response::Response;
 use super::AppStateRef;
 use super::models::find_ready;
 use super::stream::{
-    READ_BUFFER_BYTES, READ_LIMIT_BYTES, UpgradeRequest, require_upgrade, session_permit, split,
+    READ_BUFFER_BYTES, READ_LIMIT_BYTES, UpgradeRequest, await_close_reply, require_upgrade,
+    session_permit, split,
 };
 use crate::rosbridge::{self, Bridge};
 use crate::server::AppState;
@@ -54,9 +55,16 @@ async fn serve_socket(socket: WebSocket, state: Arc<AppState>) {
         rollouts: state.rollouts.clone(),
         samples_total: &metrics.samples_total,
     };
-    let (incoming, mut outgoing, too_big) = split(socket);
-    rosbridge::run(incoming, &mut outgoing, &bridge, state.shutdown.subscribe()).await;
+    let (mut incoming, mut outgoing, too_big) = split(socket);
+    rosbridge::run(
+        &mut incoming,
+        &mut outgoing,
+        &bridge,
+        state.shutdown.subscribe(),
+    )
+    .await;
     too_big.close(&mut outgoing).await;
+    await_close_reply(&mut incoming).await;
     metrics.sessions_active.fetch_sub(1, Ordering::Relaxed);
     tracing::info!("rosbridge connection closed");
 }

@@ -172,6 +172,25 @@ impl TooBig {
     }
 }
 
+/// After a loop has sent its close frame (and [`TooBig::close`] its 1009): reads and drops
+/// what the client still sends until its close reply, an error or [`CLOSE_REPLY_WAIT`]. A
+/// socket closed with unread bytes in it is reset, and a reset loses the close frame on the
+/// client's side (it sees 1006 instead of 4429, 1009 or 1001); RFC 6455 7.1.1 has the server
+/// close TCP after the client's close, too.
+pub(super) async fn await_close_reply<I: Stream<Item = Inbound> + Unpin>(incoming: &mut I) {
+    let _ = tokio::time::timeout(CLOSE_REPLY_WAIT, async {
+        while let Some(item) = incoming.next().await {
+            if matches!(item, Inbound::Close) {
+                break;
+            }
+        }
+    })
+    .await;
+}
+
+/// Longest a client's close reply is waited for.
+const CLOSE_REPLY_WAIT: std::time::Duration = std::time::Duration::from_secs(1);
+
 /// Longest the 1009 close may take to go out to a client that does not read.
 const CLOSE_SEND_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(2);
 
@@ -244,10 +263,10 @@ async fn serve_socket(
     metrics.sessions_active.fetch_add(1, Ordering::Relaxed);
     metrics.sessions_total.fetch_add(1, Ordering::Relaxed);
     tracing::info!(model = %options.model_id, "session opened");
-    let (incoming, mut outgoing, too_big) = split(socket);
+    let (mut incoming, mut outgoing, too_big) = split(socket);
     let model_id = options.model_id.clone();
     engine::run(
-        incoming,
+        &mut incoming,
         &mut outgoing,
         model,
         options,
@@ -256,6 +275,7 @@ async fn serve_socket(
     )
     .await;
     too_big.close(&mut outgoing).await;
+    await_close_reply(&mut incoming).await;
     metrics.sessions_active.fetch_sub(1, Ordering::Relaxed);
     tracing::info!(model = %model_id, "session closed");
 }
@@ -329,10 +349,10 @@ pub async fn watch(
 async fn serve_watcher(socket: WebSocket, live: Arc<LiveSession>, state: Arc<AppState>) {
     let metrics = &state.metrics;
     metrics.watchers_active.fetch_add(1, Ordering::Relaxed);
-    let (incoming, mut outgoing, too_big) = split(socket);
+    let (mut incoming, mut outgoing, too_big) = split(socket);
     // A watcher that takes no frame for the idle timeout is dropped, as a session's client is.
     live::run_watcher(
-        incoming,
+        &mut incoming,
         &mut outgoing,
         live,
         state.config.session_idle_timeout,
@@ -340,5 +360,6 @@ async fn serve_watcher(socket: WebSocket, live: Arc<LiveSession>, state: Arc<App
     )
     .await;
     too_big.close(&mut outgoing).await;
+    await_close_reply(&mut incoming).await;
     metrics.watchers_active.fetch_sub(1, Ordering::Relaxed);
 }
