@@ -159,6 +159,26 @@ fn host_of(request: &Request) -> Option<String> {
         .or_else(|| request.uri().authority().map(|a| a.as_str().to_owned()))
 }
 
+/// The request's `Content-Length`, when it is a number.
+pub fn announced_length(headers: &HeaderMap) -> Option<u64> {
+    headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.trim().parse::<u64>().ok())
+}
+
+/// The 413 for a body announced over `limit` bytes, answered before any of it is read.
+pub fn announced_too_large(length: u64, limit: usize) -> Problem {
+    Problem::new(
+        StatusCode::PAYLOAD_TOO_LARGE,
+        Kind::TooLarge,
+        format!(
+            "Content-Length {length} exceeds the limit of {limit} bytes \
+             (HANDOVER_MAX_BODY_BYTES); the body was not read"
+        ),
+    )
+}
+
 fn forbidden(detail: String) -> Response {
     Problem::new(StatusCode::FORBIDDEN, Kind::Forbidden, detail).into_response()
 }
@@ -185,25 +205,13 @@ pub async fn check(State(state): State<Arc<AppState>>, request: Request, next: N
         }
     }
     let limit = state.config.max_body_bytes;
-    let announced = request
-        .headers()
-        .get(header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.trim().parse::<u64>().ok());
+    let announced = announced_length(request.headers());
     // Up to twice the limit the body is still read (and discarded, `drain`) after the 413, so
     // that a client still uploading gets the answer; beyond that it is not read at all.
     if let Some(length) = announced
         && length > 2 * limit as u64
     {
-        let mut response = Problem::new(
-            StatusCode::PAYLOAD_TOO_LARGE,
-            Kind::TooLarge,
-            format!(
-                "Content-Length {length} exceeds the limit of {limit} bytes \
-                 (HANDOVER_MAX_BODY_BYTES); the body was not read"
-            ),
-        )
-        .into_response();
+        let mut response = announced_too_large(length, limit).into_response();
         // The unread body stays on the socket: the connection cannot carry another request.
         response
             .headers_mut()

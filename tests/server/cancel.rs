@@ -76,19 +76,10 @@ async fn deleting_a_running_fit_stops_it_within_a_second_and_leaves_nothing() {
     let dir = tempfile::tempdir().expect("tmp");
     let server = Process::start(dir.path(), &[]).await;
     let set = serde_json::to_value(small_set(22, 3, 16)).expect("doc");
-    let (status, created) = server.post_json("/v1/training-sets", &set).await;
-    assert_eq!(status, 201, "{created}");
     // Long enough to be still running when deleted (tens of seconds here).
     let options =
         json!({ "fit": { "max_points": 1500, "hyper_points": 500, "starts": 4, "max_iter": 300 } });
-    let (status, model) = server
-        .post_json(
-            "/v1/models",
-            &json!({ "training_set": created["id"], "options": options }),
-        )
-        .await;
-    assert_eq!(status, 202, "{model}");
-    let id = model["id"].as_str().expect("id").to_string();
+    let id = server.start_fit(&set, options).await;
     let deadline = Instant::now() + Duration::from_secs(20);
     loop {
         let (_, model) = server.get(&format!("/v1/models/{id}")).await;

@@ -108,8 +108,8 @@ impl Process {
         (status, response.json().await.unwrap_or(Value::Null))
     }
 
-    /// A fitted model of `set` with `options`; returns its id.
-    pub async fn fitted(&self, set: &Value, options: Value) -> String {
+    /// Uploads `set` and starts a fit of it with `options`; returns the model's id.
+    pub async fn start_fit(&self, set: &Value, options: Value) -> String {
         let (status, created) = self.post_json("/v1/training-sets", set).await;
         assert_eq!(status, 201, "{created}");
         let (status, model) = self
@@ -119,7 +119,12 @@ impl Process {
             )
             .await;
         assert_eq!(status, 202, "{model}");
-        let id = model["id"].as_str().expect("id").to_string();
+        model["id"].as_str().expect("id").to_string()
+    }
+
+    /// A fitted model of `set` with `options`; returns its id.
+    pub async fn fitted(&self, set: &Value, options: Value) -> String {
+        let id = self.start_fit(set, options).await;
         let deadline = Instant::now() + Duration::from_secs(120);
         loop {
             let (_, model) = self.get(&format!("/v1/models/{id}")).await;

@@ -36,6 +36,7 @@ use tower_http::trace::{DefaultOnResponse, TraceLayer};
 use tracing::Level;
 
 use super::AppState;
+use super::guard::{announced_length, announced_too_large};
 use super::problem::{Kind, Problem, problem_fallback};
 use crate::cancel::Cancel;
 
@@ -270,25 +271,14 @@ impl RequestBody {
 /// beyond), first waiting for a body permit if it announces more than [`LARGE_BODY_BYTES`] or
 /// no length at all.
 pub async fn read_body(state: &AppState, request: Request) -> Result<RequestBody, Problem> {
-    let announced = request
-        .headers()
-        .get(header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.trim().parse::<u64>().ok());
+    let announced = announced_length(request.headers());
     let limit = state.config.max_body_bytes;
     if let Some(length) = announced
         && length > limit as u64
     {
         // Answered before any of it is read: a client that announced it and stalls still
         // gets the 413 (the rest is drained while the answer goes out, `drain`).
-        return Err(Problem::new(
-            StatusCode::PAYLOAD_TOO_LARGE,
-            Kind::TooLarge,
-            format!(
-                "Content-Length {length} exceeds the limit of {limit} bytes \
-                 (HANDOVER_MAX_BODY_BYTES)"
-            ),
-        ));
+        return Err(announced_too_large(length, limit));
     }
     let large = match announced {
         Some(n) => n > LARGE_BODY_BYTES as u64,
